@@ -1,0 +1,84 @@
+# Jupyter Book 1 configuration (jupyter-book>=1.0.4.post1,<2, Sphinx 7.4).
+# Never run the Jupyter Book 2 CLI here: it rewrites this file into myst.yml and cannot build offline.
+#
+# The student edition (`make student`) uses _config_student.yml, which must stay identical to this
+# file except for `title` and `sphinx.config.hide_solutions` (tests/test_book_config.py checks it).
+
+title: "ROSER: why RL components help or hurt each other"
+author: The ROSER course-book authors
+logo: ""
+
+# The book root is the repo root: Sphinx would otherwise read hidden folders, the venv and the
+# converted notebooks as pages, despite only_build_toc_files.
+only_build_toc_files: true
+exclude_patterns:
+  - .venv
+  - .git
+  - .github
+  - .ci
+  - .pytest_cache
+  - _build
+  - _build/nbval
+  - tests
+  - data
+  - roser_lib
+  - bench
+  - scripts
+  - runs
+  - "*.egg-info"
+  - "**.ipynb_checkpoints"
+  - README.md
+
+execute:
+  # cache: re-executes a chapter only when its code cells change. The cache does NOT notice changes
+  # in roser_lib or in installed packages: `make book`, `make test` and CI clear it and use --all.
+  execute_notebooks: cache
+  # Seconds per cell (the default is 30). A cell that takes longer fails the build.
+  timeout: 600
+  run_in_temp: false
+  allow_errors: false
+  stderr_output: show
+
+parse:
+  myst_enable_extensions:
+    - dollarmath
+    - amsmath
+    - colon_fence
+    - deflist
+    - html_image
+
+bibtex_bibfiles:
+  - book/references.bib
+bibtex_reference_style: label
+
+html:
+  use_edit_page_button: false
+  use_repository_button: false
+  use_issues_button: false
+  use_multitoc_numbering: true
+  home_page_in_navbar: true
+  baseurl: ""
+  comments:
+    hypothesis: false
+    utterances: false
+
+# No launch buttons: nothing in the built book needs the network.
+launch_buttons:
+  notebook_interface: jupyterlab
+  binderhub_url: ""
+  jupyterhub_url: ""
+  colab_url: ""
+  deepnote_url: ""
+  thebe: false
+
+# repository.url is left out on purpose: the theme aborts on URLs that are not GitHub-style.
+
+sphinx:
+  extra_extensions:
+    - sphinx_exercise
+  config:
+    # sphinx-exercise: solutions are shown (as dropdowns) in this edition.
+    hide_solutions: false
+    bibtex_default_style: plain
+    html_show_copyright: false
+    nb_execution_show_tb: true

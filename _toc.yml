@@ -1,0 +1,24 @@
+# Table of contents (Jupyter Book 1, sphinx-external-toc format jb-book).
+# Only list files that exist: a missing file fails the build, and tests/test_book_config.py checks
+# both directions (every entry exists; every notebooks/*.md chapter is listed here).
+# To add a chapter: write notebooks/NN_name.md (jupytext MyST header) and add `- file: notebooks/NN_name`
+# (no extension) under its part.
+format: jb-book
+root: book/intro
+parts:
+  - caption: Foundations
+    chapters:
+      - file: notebooks/01_sac
+  # - caption: Components          # chapters 02-06, added as they land:
+  #   chapters:
+  #     - file: notebooks/02_simba
+  #     - file: notebooks/03_representation
+  #     - file: notebooks/04_rstar
+  #     - file: notebooks/05_replay
+  #     - file: notebooks/06_roser
+  - caption: Evidence
+    chapters:
+      - file: notebooks/07_evidence
+  - caption: Back matter
+    chapters:
+      - file: book/references

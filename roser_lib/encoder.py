@@ -1,0 +1,144 @@
+"""R: the MR.Q-style model-based representation (spec section 4).
+
+Pieces, each a small function or module:
+
+* the reward code: :func:`symlog`, :func:`symexp`, :func:`reward_bins`, :func:`two_hot`;
+* :class:`MRQEncoder`: state encoder ``zs``, action embedding ``za``, state-action encoder ``zsa``
+  and the linear model head ``[terminal | next zs | reward logits]``;
+* :func:`unroll_loss`: the H-step latent unroll against the *target* encoder, masked after a
+  termination.
+
+The schedule (hard copy, then a burst of encoder updates, frozen in between) lives in the agent.
+Derived from the equations in the spec and the MR.Q paper; no code copied (MR.Q is CC BY-NC).
+Initialisation of the MLP encoder (xavier-uniform with ReLU gain, zero biases) follows MR.Q's
+description; the SimBa encoder uses SimBa's initialisation.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from .config import RepConfig
+from .networks import EnsembleLinear, SimbaBlock
+
+
+def symlog(x: torch.Tensor) -> torch.Tensor:
+    return torch.sign(x) * torch.log1p(x.abs())
+
+
+def symexp(x: torch.Tensor) -> torch.Tensor:
+    return torch.sign(x) * torch.expm1(x.abs())
+
+
+def reward_bins(n_bins: int = 65, reward_range: float = 10.0, device=None) -> torch.Tensor:
+    """Bin locations ``symexp(linspace(-range, range, n_bins))``: dense near 0, wide in the tails."""
+    return symexp(torch.linspace(-reward_range, reward_range, n_bins, device=device))
+
+
+def two_hot(r: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
+    """Encode rewards ``(B,)`` as ``(B, n_bins)`` mass on the two neighbouring bins.
+
+    The split is linear in reward space, so ``(two_hot(r) * bins).sum(-1) == r`` inside the range;
+    rewards outside the range clamp to the end bins.
+    """
+    r = r.reshape(-1).clamp(bins[0], bins[-1])
+    upper = torch.searchsorted(bins, r).clamp(1, bins.numel() - 1)
+    lower = upper - 1
+    w_upper = (r - bins[lower]) / (bins[upper] - bins[lower])
+    out = torch.zeros(r.shape[0], bins.numel(), device=r.device, dtype=bins.dtype)
+    out.scatter_(1, lower[:, None], (1.0 - w_upper)[:, None])
+    out.scatter_add_(1, upper[:, None], w_upper[:, None])
+    return out
+
+
+def two_hot_decode(probs: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
+    return (probs * bins).sum(-1)
+
+
+def _ln_elu(x: torch.Tensor) -> torch.Tensor:
+    """Non-affine LayerNorm then ELU: keeps embeddings at a bounded scale."""
+    return F.elu(F.layer_norm(x, (x.shape[-1],)))
+
+
+class _Embedding(nn.Module):
+    """One encoder body. ``mlp``: MR.Q's Linear-LN-ELU-Linear-LN-ELU-Linear.
+    ``simba``: the paper's Embedding, a SimBa block (ELU inside) followed by a Linear head."""
+
+    def __init__(self, backbone: str, in_dim: int, hidden: int, out_dim: int, blocks: int):
+        super().__init__()
+        self.backbone = backbone
+        if backbone == "simba":
+            self.body = SimbaBlock(1, in_dim, hidden, blocks, activation="elu")
+            self.head = EnsembleLinear(1, hidden, out_dim, gain=1.0)
+        elif backbone == "mlp":
+            self.fc1 = EnsembleLinear(1, in_dim, hidden, init="xavier_relu")
+            self.fc2 = EnsembleLinear(1, hidden, hidden, init="xavier_relu")
+            self.head = EnsembleLinear(1, hidden, out_dim, init="xavier_relu")
+        else:
+            raise ValueError(f"unknown backbone {backbone!r}; valid choices: mlp, simba")
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = x.unsqueeze(0)
+        if self.backbone == "simba":
+            x = self.body(x)
+        else:
+            x = _ln_elu(self.fc2(_ln_elu(self.fc1(x))))
+        return self.head(x).squeeze(0)
+
+
+class MRQEncoder(nn.Module):
+    """State encoder, action embedding, state-action encoder and model head."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: RepConfig, backbone: str):
+        super().__init__()
+        self.zs_dim = cfg.zs_dim
+        self.state = _Embedding(backbone, obs_dim, cfg.hidden, cfg.zs_dim, cfg.blocks)
+        self.action = EnsembleLinear(1, act_dim, cfg.za_dim, init="xavier_relu")
+        self.state_action = _Embedding(backbone, cfg.zs_dim + cfg.za_dim, cfg.hidden, cfg.zsa_dim, cfg.blocks)
+        self.model = EnsembleLinear(1, cfg.zsa_dim, 1 + cfg.zs_dim + cfg.reward_bins, gain=1.0)
+
+    def zs(self, obs: torch.Tensor) -> torch.Tensor:
+        return _ln_elu(self.state(obs))
+
+    def za(self, action: torch.Tensor) -> torch.Tensor:
+        return F.elu(self.action(action.unsqueeze(0)).squeeze(0))
+
+    def zsa(self, zs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.state_action(torch.cat([zs, self.za(action)], -1))
+
+    def predict(self, zsa: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(terminal (B,), next zs (B, zs_dim), reward logits (B, bins))``."""
+        out = self.model(zsa.unsqueeze(0)).squeeze(0)
+        return out[:, 0], out[:, 1 : 1 + self.zs_dim], out[:, 1 + self.zs_dim :]
+
+
+def unroll_loss(encoder: MRQEncoder, target: MRQEncoder, norm: nn.Module, window, cfg: RepConfig,
+                bins: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """The H-step model loss of spec section 4.
+
+    Only ``s_0`` is encoded by the online encoder; later latents are unrolled through ``zsa`` and
+    the model head. Targets are the target encoder's ``zs`` of each next observation. The running
+    mask ``m_0 = 1, m_{i+1} = m_i (1 - terminated_i)`` zeroes every loss after a termination (the
+    window may run into the next episode; those steps teach nothing).
+    """
+    obs, act, rew, next_obs, term = window.obs, window.action, window.reward, window.next_obs, window.terminated
+    batch, horizon = rew.shape
+    with torch.no_grad():
+        z_target = target.zs(norm(next_obs.reshape(batch * horizon, -1))).reshape(batch, horizon, -1)
+    z = encoder.zs(norm(obs[:, 0]))
+    mask = torch.ones(batch, device=rew.device)
+    dyn_total = rew_total = term_total = torch.zeros((), device=rew.device)
+    for i in range(horizon):
+        term_pred, z, reward_logits = encoder.predict(encoder.zsa(z, act[:, i]))
+        dyn = (z - z_target[:, i]).square().mean(-1)
+        rew_ce = -(two_hot(rew[:, i], bins) * F.log_softmax(reward_logits, -1)).sum(-1)
+        term_mse = (term_pred - term[:, i]).square()
+        dyn_total = dyn_total + (dyn * mask).mean()
+        rew_total = rew_total + (rew_ce * mask).mean()
+        term_total = term_total + (term_mse * mask).mean()
+        mask = mask * (1.0 - term[:, i])
+    loss = cfg.dynamics_weight * dyn_total + cfg.reward_weight * rew_total + cfg.terminal_weight * term_total
+    # detached tensors, not floats: converting here would sync a GPU after every update
+    return loss, {"encoder_loss": loss.detach(), "dynamics_loss": dyn_total.detach(),
+                  "reward_loss": rew_total.detach(), "terminal_loss": term_total.detach()}
