@@ -137,43 +137,60 @@ class Agent:
         return rule == "lap" or priority_alpha > 0
 
     # ------------------------------------------------------------------ one update
-    def _target(self, next_obs_n, reward, terminated):
+    def _td(self, obs_n, next_obs_n, action, reward, terminated, holdout: bool = False):
+        """Critic target ``y``, the online ``zs`` of ``s`` and, for ReLo, the target critic's Q at ``(s, a)``.
+
+        Each network runs once per update: ``s`` and ``s'`` share one online-encoder call, and the
+        target critic evaluates ``(s', a')`` and the hold-out ``(s, a)`` as one batch of 2B.
+        """
+        n = reward.shape[0]
         with torch.no_grad():
-            zs_next = self._zs(next_obs_n)
+            zs = zs_next = zt = None
+            if self.uses_rep:
+                zs, zs_next = self.encoder.zs(torch.cat([obs_n, next_obs_n])).split(n)
+                zt = self.encoder_target.zs(torch.cat([next_obs_n, obs_n]) if holdout else next_obs_n)
             policy = self.actor_target if self.actor_target is not None else self.actor
             next_action, next_log_prob = policy(self.actor_input(next_obs_n, zs_next))
-            q_next = self.critic_target(
-                self.critic_input(next_obs_n, self._zs(next_obs_n, target=True), next_action, target=True)).min(0).values
+            if holdout:
+                q = self.critic_target(self.critic_input(torch.cat([next_obs_n, obs_n]), zt,
+                                                         torch.cat([next_action, action]), target=True))
+                q_next, q_holdout = q[:, :n].min(0).values, q[:, n:]
+            else:
+                q_next, q_holdout = self.critic_target(
+                    self.critic_input(next_obs_n, zt, next_action, target=True)).min(0).values, None
             if self.cfg.agent.algo == "sac":
                 q_next = q_next - self.log_alpha.exp() * next_log_prob
-            return reward + self.discount * (1.0 - terminated) * q_next
+            return reward + self.discount * (1.0 - terminated) * q_next, zs, q_holdout
 
     def _laber_batch(self, buffer: ReplayBuffer, batch_size: int):
         """LaBER: 4B uniform draws, |delta| under the current networks, sub-sample B in proportion."""
         big = buffer.gather(buffer.sample_uniform_indices(self.cfg.replay.laber_factor * batch_size))
-        obs_n, next_n = self.norm(big.obs), self.norm(big.next_obs)
-        y = self._target(next_n, big.reward, big.terminated)
+        obs_n = self.norm(big.obs)
+        y, zs, _ = self._td(obs_n, self.norm(big.next_obs), big.action, big.reward, big.terminated)
         with torch.no_grad():
-            q = self.critic(self.critic_input(obs_n, self._zs(obs_n), big.action))
+            q = self.critic(self.critic_input(obs_n, zs, big.action))
         pos, weights = laber_subsample((q - y).abs().max(0).values, batch_size)
-        return buffer.gather(big.idx[pos]), y[pos], weights
+        return big.subset(pos), y[pos], weights
 
     def update(self, buffer: ReplayBuffer, t: int, total: int) -> dict[str, torch.Tensor]:
         cfg, rule = self.cfg, self.cfg.replay.rule
         alpha_p = self.priority_alpha(t, total)
+        relo = rule == "relo"
+        weights, q_holdout = None, None
         if rule == "laber":
             batch, y, weights = self._laber_batch(buffer, cfg.agent.batch_size)
+            obs_n = self.norm(batch.obs)
+            zs = self._zs(obs_n)
         else:
             batch = buffer.sample(cfg.agent.batch_size, alpha=alpha_p)
-            y = self._target(self.norm(batch.next_obs), batch.reward, batch.terminated)
-            weights = None
+            obs_n = self.norm(batch.obs)
+            y, zs, q_holdout = self._td(obs_n, self.norm(batch.next_obs), batch.action, batch.reward,
+                                        batch.terminated, holdout=relo)
             if cfg.use_is_weights and alpha_p > 0:
                 weights = buffer.is_weights(batch.prob, beta_schedule(t, total, cfg.replay.per_beta0))
         huber = self.uses_huber(alpha_p)
         loss_fn = F.huber_loss if huber else F.mse_loss
 
-        obs_n = self.norm(batch.obs)
-        zs = self._zs(obs_n)
         with torch.no_grad():
             critic_in = self.critic_input(obs_n, zs, batch.action)
         q = self.critic(critic_in)
@@ -183,15 +200,12 @@ class Agent:
 
         if cfg.prioritised:  # priorities from the pre-step networks, written at every update
             with torch.no_grad():
-                td_abs = (q - y).abs().max(0).values
-                if rule == "per":
-                    prio = per_priority(td_abs, cfg.replay.per_eps)
-                elif rule == "lap":
-                    prio = lap_priority(td_abs)
+                if relo:
+                    loss_holdout = loss_fn(q_holdout, y.expand_as(q_holdout), reduction="none").mean(0)
+                    prio = relo_priority(per_sample.detach().mean(0), loss_holdout, cfg.replay.relo_eps)
                 else:
-                    q_ho = self.critic_target(self.critic_input(obs_n, self._zs(obs_n, target=True), batch.action, target=True))
-                    loss_ho = loss_fn(q_ho, y.expand_as(q_ho), reduction="none").mean(0)
-                    prio = relo_priority(per_sample.detach().mean(0), loss_ho, cfg.replay.relo_eps)
+                    td_abs = (q.detach() - y).abs().max(0).values
+                    prio = per_priority(td_abs, cfg.replay.per_eps) if rule == "per" else lap_priority(td_abs)
             buffer.update_priorities(batch.idx, prio)
 
         self.critic_opt.zero_grad(set_to_none=True)

@@ -7,8 +7,12 @@ define its components, so an ablation is literally a one-field diff (:func:`diff
 Scales:
 
 * ``paper``: the paper's hyperparameter tables (Appendix "Hyperparameters").
-* ``demo``: small enough that a CPU learner sees learning within minutes (smaller networks,
-  batch 128, replay ratio 1, shorter warm-up). The *method* is unchanged; only sizes and budgets.
+* ``demo``: small enough that a CPU learner sees learning within minutes: hidden width 64, one
+  residual block, batch 64, replay ratio 1, 2k warm-up steps, and learning rate 3e-4 (SAC's
+  original value) instead of the paper's 1e-4, because demo runs are 10-100x shorter than the
+  paper's 500k agent steps and at 1e-4 SAC does not learn Pendulum within 10k steps (measured:
+  ``bench/sac_learning.py``). Every preset gets the same scale changes, so the components, the
+  thing the book compares, are exactly the paper's.
 * ``smoke``: seconds; numbers are meaningless. Used by tests, CI and nbval.
 """
 from __future__ import annotations
@@ -280,11 +284,12 @@ SCALE_OVERRIDES: dict[str, dict[str, Any]] = {
     "demo": {
         "run.total_agent_steps": 50_000, "run.eval_every": 2_500, "run.eval_episodes": 5,
         "run.log_every": 500, "run.checkpoint_every": 10_000,
-        "agent.batch_size": 128, "agent.replay_ratio": 1, "agent.warmup_steps": 2_000,
-        "agent.buffer_size": 200_000,
-        "net.critic_hidden": 128, "net.actor_hidden": 64, "net.critic_blocks": 1,
-        "rep.zs_dim": 64, "rep.za_dim": 32, "rep.zsa_dim": 64, "rep.hidden": 128,
-        "rep.batch_size": 128,
+        "agent.batch_size": 64, "agent.replay_ratio": 1, "agent.warmup_steps": 2_000,
+        "agent.buffer_size": 200_000, "agent.actor_lr": 3e-4, "agent.critic_lr": 3e-4,
+        "agent.temperature_lr": 3e-4,
+        "net.critic_hidden": 64, "net.actor_hidden": 64, "net.critic_blocks": 1,
+        "rep.zs_dim": 64, "rep.za_dim": 32, "rep.zsa_dim": 64, "rep.hidden": 64,
+        "rep.batch_size": 64, "rep.lr": 3e-4,
     },
     "smoke": {
         "run.total_agent_steps": 300, "run.eval_every": 150, "run.eval_episodes": 1,

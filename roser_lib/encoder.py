@@ -107,11 +107,6 @@ class MRQEncoder(nn.Module):
     def zsa(self, zs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.state_action(torch.cat([zs, self.za(action)], -1))
 
-    def predict(self, zsa: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(terminal (B,), next zs (B, zs_dim), reward logits (B, bins))``."""
-        out = self.model(zsa.unsqueeze(0)).squeeze(0)
-        return out[:, 0], out[:, 1 : 1 + self.zs_dim], out[:, 1 + self.zs_dim :]
-
 
 def unroll_loss(encoder: MRQEncoder, target: MRQEncoder, norm: nn.Module, window, cfg: RepConfig,
                 bins: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -120,24 +115,28 @@ def unroll_loss(encoder: MRQEncoder, target: MRQEncoder, norm: nn.Module, window
     Only ``s_0`` is encoded by the online encoder; later latents are unrolled through ``zsa`` and
     the model head. Targets are the target encoder's ``zs`` of each next observation. The running
     mask ``m_0 = 1, m_{i+1} = m_i (1 - terminated_i)`` zeroes every loss after a termination (the
-    window may run into the next episode; those steps teach nothing).
+    window may run into the next episode; those steps teach nothing). Only the unroll itself is a
+    loop; targets, action embeddings and the losses are computed for all H steps at once.
     """
     obs, act, rew, next_obs, term = window.obs, window.action, window.reward, window.next_obs, window.terminated
     batch, horizon = rew.shape
     with torch.no_grad():
         z_target = target.zs(norm(next_obs.reshape(batch * horizon, -1))).reshape(batch, horizon, -1)
+    za = encoder.za(act.reshape(batch * horizon, -1)).reshape(batch, horizon, -1)
     z = encoder.zs(norm(obs[:, 0]))
-    mask = torch.ones(batch, device=rew.device)
-    dyn_total = rew_total = term_total = torch.zeros((), device=rew.device)
+    outputs = []
     for i in range(horizon):
-        term_pred, z, reward_logits = encoder.predict(encoder.zsa(z, act[:, i]))
-        dyn = (z - z_target[:, i]).square().mean(-1)
-        rew_ce = -(two_hot(rew[:, i], bins) * F.log_softmax(reward_logits, -1)).sum(-1)
-        term_mse = (term_pred - term[:, i]).square()
-        dyn_total = dyn_total + (dyn * mask).mean()
-        rew_total = rew_total + (rew_ce * mask).mean()
-        term_total = term_total + (term_mse * mask).mean()
-        mask = mask * (1.0 - term[:, i])
+        zsa = encoder.state_action(torch.cat([z, za[:, i]], -1))
+        out = encoder.model(zsa.unsqueeze(0)).squeeze(0)  # [terminal | next zs | reward logits]
+        z = out[:, 1 : 1 + encoder.zs_dim]
+        outputs.append(out)
+    out = torch.stack(outputs, 1)  # (B, H, 1 + zs + bins)
+    term_pred, z_pred, reward_logits = out[..., 0], out[..., 1 : 1 + encoder.zs_dim], out[..., 1 + encoder.zs_dim :]
+    mask = torch.cat([torch.ones_like(term[:, :1]), torch.cumprod(1.0 - term, 1)[:, :-1]], 1)
+    dyn = (z_pred - z_target).square().mean(-1)
+    rew_ce = -(two_hot(rew.reshape(-1), bins).reshape(batch, horizon, -1) * F.log_softmax(reward_logits, -1)).sum(-1)
+    term_mse = (term_pred - term).square()
+    dyn_total, rew_total, term_total = ((x * mask).mean(0).sum() for x in (dyn, rew_ce, term_mse))
     loss = cfg.dynamics_weight * dyn_total + cfg.reward_weight * rew_total + cfg.terminal_weight * term_total
     # detached tensors, not floats: converting here would sync a GPU after every update
     return loss, {"encoder_loss": loss.detach(), "dynamics_loss": dyn_total.detach(),

@@ -61,8 +61,11 @@ class EnsembleLayerNorm(nn.Module):
         self.bias = nn.Parameter(torch.zeros(n, 1, dim)) if affine else None
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = F.layer_norm(x, (self.dim,))
-        return x if self.weight is None else x * self.weight + self.bias
+        if self.weight is None:
+            return F.layer_norm(x, (self.dim,))
+        if self.weight.shape[0] == 1:  # one member: the fused kernel takes the affine directly
+            return F.layer_norm(x, (self.dim,), self.weight.view(-1), self.bias.view(-1))
+        return F.layer_norm(x, (self.dim,)) * self.weight + self.bias
 
 
 class MLPBlock(nn.Module):

@@ -46,6 +46,11 @@ class Batch:
     idx: Tensor
     prob: Tensor | None
 
+    def subset(self, pos: Tensor) -> "Batch":
+        """Rows ``pos`` of this batch (LaBER keeps a sub-sample of its large batch)."""
+        return Batch(self.obs[pos], self.action[pos], self.reward[pos], self.next_obs[pos], self.terminated[pos],
+                     self.idx[pos], None if self.prob is None else self.prob[pos])
+
 
 @dataclass
 class WindowBatch:

@@ -41,11 +41,8 @@ ONE_RUN_NOTE = ("1 run per task (per-task means): the interval resamples tasks o
 
 
 def current_mode() -> str:
-    """The run mode from ``roser_lib.mode`` (the one place reading ROSER_MODE); ``book`` without it."""
-    try:
-        from roser_lib.mode import run_mode
-    except ImportError:
-        return "book"
+    """The run mode from ``roser_lib.mode`` (the one place that reads ROSER_MODE)."""
+    from roser_lib.mode import run_mode
     return run_mode()
 
 
@@ -300,6 +297,13 @@ def normalise(results: pd.DataFrame, normalisers: pd.DataFrame) -> pd.DataFrame:
     out = results.copy()
     out["value"] = results["value"].to_numpy(float) / table.reindex(keys).to_numpy(float)
     return out
+
+
+def normaliser_table(normalisers: dict, metric: str = "eval_return") -> pd.DataFrame:
+    """``{env_name: factor}`` or ``{env_name: (metric, factor)}`` -> the table ``score_matrix``
+    takes; for this project's own envs (the paper's tasks: ``paper.paper_normalisers()``)."""
+    rows = [(e, *(v if isinstance(v, tuple) else (metric, v))) for e, v in normalisers.items()]
+    return pd.DataFrame(rows, columns=["env_name", "metric", "normaliser"])
 
 
 def _need_columns(df: pd.DataFrame, columns, what: str) -> None:

@@ -25,11 +25,12 @@ def _setup(name, n=300, **kw):
 
 def _spy(agent, buf):
     seen = {}
-    target, sample, update = agent._target, buf.sample, buf.update_priorities
+    target, sample, update = agent._td, buf.sample, buf.update_priorities
 
-    def spy_target(*a):
-        seen["y"] = target(*a)
-        return seen["y"]
+    def spy_target(*a, **k):
+        out = target(*a, **k)
+        seen["y"] = out[0]
+        return out
 
     def spy_sample(*a, **k):
         seen["batch"] = sample(*a, **k)
@@ -39,16 +40,17 @@ def _spy(agent, buf):
         seen["idx"], seen["p"] = idx.clone(), p.clone()
         update(idx, p)
 
-    agent._target, buf.sample, buf.update_priorities = spy_target, spy_sample, spy_update
+    agent._td, buf.sample, buf.update_priorities = spy_target, spy_sample, spy_update
     return seen
 
 
 def test_critic_target_stops_bootstrapping_only_on_termination():
     agent, _ = _setup("sac")
     next_obs, reward = torch.randn(6, OBS), torch.randn(6)
-    y_term = agent._target(next_obs, reward, torch.ones(6))
+    obs, action = torch.randn(6, OBS), torch.rand(6, ACT)
+    y_term = agent._td(obs, next_obs, action, reward, torch.ones(6))[0]
     assert torch.allclose(y_term, reward)
-    y_cont = agent._target(next_obs, reward, torch.zeros(6))
+    y_cont = agent._td(obs, next_obs, action, reward, torch.zeros(6))[0]
     assert not torch.allclose(y_cont, reward)
 
 

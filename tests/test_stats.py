@@ -30,8 +30,7 @@ def _long(values: dict, envs=("e1", "e2"), seeds=(0, 1, 2), steps=(100, 200, 300
     return pd.DataFrame(rows)
 
 
-NORMS = pd.DataFrame({"env_name": ["e1", "e2"], "metric": ["eval_return"] * 2,
-                      "normaliser": [10.0, 100.0]})
+NORMS = stats.normaliser_table({"e1": 10.0, "e2": ("eval_return", 100.0)})
 
 
 def test_default_reps_follow_run_mode(monkeypatch):
