@@ -374,8 +374,3 @@ def preset(name: str, scale: str = "demo", env: str | None = None, seed: int | N
         base["run.seed"] = seed
     base.update(overrides)
     return with_overrides(Config(), base)
-
-
-def component_fields(name: str) -> dict[str, Any]:
-    """The fields that define a preset's components (what it changes relative to ``sac``)."""
-    return dict(PRESETS[name])

@@ -222,7 +222,3 @@ class DeterministicActor(nn.Module):
     def forward(self, x: torch.Tensor, deterministic: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
         a = torch.tanh(self.mean(self.trunk(x.unsqueeze(0))).squeeze(0))
         return a, torch.zeros(a.shape[0], device=a.device)
-
-
-def count_parameters(module: nn.Module) -> int:
-    return sum(p.numel() for p in module.parameters())

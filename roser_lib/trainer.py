@@ -146,8 +146,13 @@ def train(config: Config, out_dir: str | Path | None = None, resume: bool = True
     metrics: dict = {}
 
     if out is not None and resume and (out / CHECKPOINT).exists():
-        ckpt = torch.load(out / CHECKPOINT, map_location=device, weights_only=False)
-        if ckpt["config"] != cfg.to_dict():
+        try:
+            ckpt = torch.load(out / CHECKPOINT, map_location=device, weights_only=False)
+            saved_config = ckpt["config"]
+        except Exception as err:  # truncated, corrupt or foreign file: say which and what to do
+            raise ValueError(f"{out / CHECKPOINT} is not a readable roser_lib checkpoint ({type(err).__name__}: "
+                             f"{err}); delete it or pass resume=False / --no-resume") from err
+        if saved_config != cfg.to_dict():
             raise ValueError(f"{out / CHECKPOINT} was written by a different config; use another --out or resume=False")
         agent.load_state_dict(ckpt["agent"])
         buffer.load_state_dict(ckpt["buffer"])

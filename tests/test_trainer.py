@@ -67,3 +67,9 @@ def test_load_run_rejects_a_foreign_folder(tmp_path):
     (tmp_path / "log.csv").write_text("a,b\n1,2\n")
     with pytest.raises(ValueError, match="missing columns"):
         load_run(tmp_path)
+
+
+def test_corrupt_checkpoint_gets_a_clear_error(tmp_path):
+    (tmp_path / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="not a readable roser_lib checkpoint"):
+        train(preset("sac", "smoke", env="gym:Pendulum-v1"), out_dir=tmp_path, progress=False)

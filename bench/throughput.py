@@ -1,0 +1,182 @@
+"""Agent steps per second: our SAC against stable-baselines3's SAC at the same settings, same run.
+
+Settings shared by both (the issue's protocol): ``gym:Pendulum-v1``; MLP 256x2 for actor and critic
+(twin critics); batch 256; one gradient update per agent step; ``--warmup`` uniform-random steps
+before learning, then ``--steps`` learning steps; CPU; ``torch.set_num_threads(1)``; AdamW with
+weight decay 0.01, learning rate 1e-4, initial temperature 0.01, target entropy -|A|/2, our
+discount (TD-MPC2 heuristic, 0.975 for 200-step episodes). The timed figure is the learning
+phase only (warm-up excluded): steps W+1 .. W+N, each one env step, one action and one update.
+
+Ours is ``train(preset("sac", "paper", env=..., net.critic_hidden=256, net.actor_hidden=256,
+agent.replay_ratio=1, agent.batch_size=256, agent.warmup_steps=W, ...))`` and its learning-phase
+time comes from the ``steps_per_second`` rows of its own log (logged at t = W and t = W + N, so
+the final evaluation is outside the interval). stable-baselines3's is ``SAC("MlpPolicy", ...)
+.learn(W + N)`` with a callback that stamps the time after env step W (sb3 trains only once
+``num_timesteps > learning_starts``).
+
+Remaining differences (not settings but implementations): our twin critic is one batched
+ensemble module (one ``baddbmm`` per layer for both critics) and our optimisers use
+``foreach=True``; sb3 runs two ``nn.Sequential`` critics and torch's default optimiser loop; our
+log-std is tanh-squashed, sb3's clipped. Repeats alternate ours / sb3; the table reports the
+median over repeats.
+
+stable-baselines3 is an optional dependency (extra ``bench``): ``pip install -e .[bench]``.
+
+    MUJOCO_GL=disable TQDM_DISABLE=1 python bench/throughput.py
+    ... bench/throughput.py --quick
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import shlex
+import statistics
+import sys
+import time
+from pathlib import Path
+
+from tqdm.auto import tqdm
+
+HERE = Path(__file__).resolve().parent
+HINT = ("stable-baselines3 is not importable in this Python ({err}). It is the optional `bench` extra: "
+        "pip install -e .[bench]   (see bench/README.md to install it beside .venv instead of into it)")
+
+
+def md_table(rows: list[dict], columns: list[str]) -> str:
+    def fmt(v):
+        if isinstance(v, float):
+            return "nan" if math.isnan(v) else f"{v:.4g}" if abs(v) < 1e4 else f"{v:.0f}"
+        return str(v)
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(fmt(r.get(c, "")) for c in columns) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def our_config(env: str, warmup: int, steps: int, seed: int):
+    from roser_lib.config import preset
+    total = warmup + steps
+    return preset("sac", "paper", env=env, seed=seed, **{
+        "net.critic_hidden": 256, "net.actor_hidden": 256, "agent.replay_ratio": 1, "agent.batch_size": 256,
+        "agent.warmup_steps": warmup, "agent.buffer_size": total, "run.total_agent_steps": total,
+        "run.eval_every": 10**9, "run.eval_episodes": 1, "run.log_every": math.gcd(warmup, total),
+        "run.checkpoint_every": 10**9, "run.device": "cpu", "run.cpu_threads": 1})
+
+
+def run_ours(env: str, warmup: int, steps: int, seed: int) -> dict:
+    from roser_lib.trainer import train
+    cfg = our_config(env, warmup, steps, seed)
+    run = train(cfg, progress=False)
+    sps = run.metric("steps_per_second").set_index("agent_step").value
+    total = warmup + steps
+    t_warm, t_total = warmup / sps[warmup], total / sps[total]  # elapsed wall time at those steps
+    return {"impl": "roser_lib", "learning_sps": steps / (t_total - t_warm), "overall_sps": float(sps[total]),
+            "learning_s": t_total - t_warm, "warmup_s": t_warm, "run_wall_s_incl_final_eval": run.wall_time_s,
+            "discount": run.extra["discount"], "parameter_counts": run.agent.parameter_counts(),
+            "config_hash": cfg.hash()}
+
+
+def run_sb3(env: str, warmup: int, steps: int, seed: int, discount: float, act_dim: int) -> dict:
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Stamp(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps == warmup:
+                self.t_warm = time.perf_counter()
+            return True
+
+    torch.set_num_threads(1)
+    total = warmup + steps
+    model = SAC("MlpPolicy", gym.make(env.partition(":")[2]), learning_rate=1e-4, buffer_size=total,
+                learning_starts=warmup, batch_size=256, tau=5e-3, gamma=discount, train_freq=1, gradient_steps=1,
+                ent_coef="auto_0.01", target_entropy=-0.5 * act_dim, device="cpu", seed=seed, verbose=0,
+                policy_kwargs=dict(net_arch=[256, 256], optimizer_class=torch.optim.AdamW,
+                                   optimizer_kwargs=dict(weight_decay=1e-2)))
+    cb = Stamp()
+    start = time.perf_counter()
+    model.learn(total_timesteps=total, callback=cb, progress_bar=False)
+    end = time.perf_counter()
+    counts = {"actor": sum(p.numel() for p in model.actor.parameters()),
+              "critic": sum(p.numel() for p in model.critic.parameters())}
+    return {"impl": "stable-baselines3", "learning_sps": steps / (end - cb.t_warm), "overall_sps": total / (end - start),
+            "learning_s": end - cb.t_warm, "warmup_s": cb.t_warm - start, "parameter_counts": counts,
+            "gradient_steps": int(model._n_updates)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--env", default="gym:Pendulum-v1")
+    p.add_argument("--warmup", type=int, default=1000, help="random-action agent steps before learning")
+    p.add_argument("--steps", type=int, default=3000, help="timed learning steps (one update each)")
+    p.add_argument("--repeats", type=int, default=2, help="alternating ours/sb3 pairs; the median is reported")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", type=Path, default=None, help="default bench/results/throughput.json")
+    p.add_argument("--quick", action="store_true", help="seconds-long sanity run (100 + 300 steps, 1 repeat)")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.warmup, args.steps, args.repeats = 100, 300, 1
+    json_path = args.json or HERE / "results" / ("quick" if args.quick else "") / "throughput.json"
+    command = " ".join(["bench/throughput.py", *map(shlex.quote, sys.argv[1:] if argv is None else argv)])
+    try:
+        import stable_baselines3
+    except ImportError as err:
+        print(HINT.format(err=err), file=sys.stderr)
+        return 2
+    import torch
+
+    from roser_lib.envs import make_env
+    from roser_lib.provenance import atomic_write_text, manifest, write_json
+
+    torch.set_num_threads(1)
+    probe = make_env(args.env, 0)
+    act_dim = probe.action_space.shape[0]
+    probe.close()
+    load_start = os.getloadavg()
+    runs = []
+    for rep in tqdm(range(args.repeats), desc="throughput repeats"):
+        ours = run_ours(args.env, args.warmup, args.steps, args.seed + rep)
+        theirs = run_sb3(args.env, args.warmup, args.steps, args.seed + rep, ours["discount"], act_dim)
+        for r in (ours, theirs):
+            r["repeat"] = rep
+            runs.append(r)
+            tqdm.write(f"repeat {rep} {r['impl']}: {r['learning_sps']:.1f} agent steps/s (learning phase), "
+                       f"{1000 / r['learning_sps']:.2f} ms/step")
+    summary = []
+    for impl in ("roser_lib", "stable-baselines3"):
+        vals = [r["learning_sps"] for r in runs if r["impl"] == impl]
+        med = statistics.median(vals)
+        summary.append({"impl": impl, "learning_sps_median": med, "ms_per_agent_step": 1000 / med,
+                        "learning_sps_all": vals,
+                        "overall_sps_median": statistics.median(r["overall_sps"] for r in runs if r["impl"] == impl),
+                        "parameter_counts": next(r["parameter_counts"] for r in runs if r["impl"] == impl)})
+    ratio = summary[0]["learning_sps_median"] / summary[1]["learning_sps_median"]
+    result = manifest(command=command, settings={
+        "env": args.env, "warmup_steps": args.warmup, "timed_learning_steps": args.steps, "repeats": args.repeats,
+        "hidden": [256, 256], "batch_size": 256, "updates_per_agent_step": 1, "device": "cpu", "torch_threads": 1,
+        "optimizer": "AdamW(lr=1e-4, weight_decay=1e-2)", "initial_temperature": 0.01,
+        "target_entropy": -0.5 * act_dim, "discount": runs[0]["discount"], "quick": args.quick},
+        stable_baselines3_version=stable_baselines3.__version__, runs=runs, summary=summary,
+        ratio_ours_over_sb3=ratio, loadavg_start=load_start, loadavg_end=os.getloadavg())
+    write_json(json_path, result)
+    table = md_table([{"implementation": s["impl"], "agent steps/s (learning)": s["learning_sps_median"],
+                       "ms/agent step": s["ms_per_agent_step"], "steps/s incl. warm-up": s["overall_sps_median"],
+                       "actor params": s["parameter_counts"]["actor"], "critic params": s["parameter_counts"]["critic"]}
+                      for s in summary],
+                     ["implementation", "agent steps/s (learning)", "ms/agent step", "steps/s incl. warm-up",
+                      "actor params", "critic params"])
+    md = (f"# SAC throughput: roser_lib vs stable-baselines3 {stable_baselines3.__version__}\n\n`{command}`\n\n"
+          f"commit `{result['git_commit']}`, {result['hardware']['processor']}, torch threads 1, {args.env}, "
+          f"{args.warmup} warm-up + {args.steps} timed learning steps, median of {args.repeats} repeat(s), "
+          f"created {result['created']}\n\n{table}\n\nratio (ours / sb3, agent steps per second): **{ratio:.2f}**\n")
+    atomic_write_text(json_path.with_suffix(".md"), md)
+    print(md)
+    print(f"wrote {json_path} and {json_path.with_suffix('.md')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
