@@ -9,15 +9,15 @@ parts:
   - caption: Foundations
     chapters:
       - file: notebooks/01_sac
-  # - caption: Components          # chapters 02-06, added as they land:
-  #   chapters:
-  #     - file: notebooks/02_simba
-  #     - file: notebooks/03_representation
-  #     - file: notebooks/04_rstar
-  #     - file: notebooks/05_replay
-  #     - file: notebooks/06_roser
+  - caption: Components
+    chapters:
+      - file: notebooks/02_simba
+      - file: notebooks/03_representation
+      - file: notebooks/04_replay
+      - file: notebooks/05_roser
   - caption: Evidence
     chapters:
+      - file: notebooks/06_our_runs
       - file: notebooks/07_evidence
   - caption: Back matter
     chapters:

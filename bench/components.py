@@ -58,6 +58,49 @@ EPISODE = 500  # agent steps per DMC episode at action repeat 2 (truncation mark
 ROSER_LIMIT_S = 15 * 60
 
 
+class _Clock:
+    """Stands in for ``roser_lib.trainer.time``: returns wall time and remembers process CPU time.
+
+    The trainer reads ``time.perf_counter()`` once at the start, once per ``steps_per_second`` log
+    row and once at the end; pairing those calls with the rows gives the CPU time of the learning
+    phase too (on a shared machine CPU time is the steadier figure). The pairing is checked
+    against the logged rates; if it does not match, the CPU figure is left out.
+    """
+
+    def __init__(self):
+        self.calls: list[tuple[float, float]] = []
+
+    def perf_counter(self) -> float:
+        wall = time.perf_counter()
+        self.calls.append((wall, time.process_time()))
+        return wall
+
+    def __getattr__(self, name):
+        return getattr(time, name)
+
+
+def train_phases(cfg, warm: int, total: int):
+    """``train(cfg)`` plus wall and CPU seconds of agent steps (warm, total] (the learning phase)."""
+    import roser_lib.trainer as trainer
+    clock, saved = _Clock(), trainer.time
+    trainer.time = clock
+    try:
+        run = trainer.train(cfg, progress=False)
+    finally:
+        trainer.time = saved
+    rows = run.metric("steps_per_second")
+    steps, sps = rows.agent_step.to_numpy(), rows.value.to_numpy()
+    by_step = dict(zip(steps.tolist(), sps.tolist()))
+    wall = total / by_step[total] - warm / by_step[warm]
+    cpu = None
+    if len(clock.calls) == len(steps) + 2:
+        t0 = clock.calls[0][0]
+        if all(abs((clock.calls[k + 1][0] - t0) - s / r) < 1e-3 * max(1.0, s / r) for k, (s, r) in enumerate(zip(steps, sps))):
+            k_warm, k_total = steps.tolist().index(warm) + 1, steps.tolist().index(total) + 1
+            cpu = clock.calls[k_total][1] - clock.calls[k_warm][1]
+    return run, wall, cpu
+
+
 def md_table(rows: list[dict], columns: list[str]) -> str:
     def fmt(v):
         if v is None:
@@ -117,7 +160,6 @@ def worker(name: str, scale: str, device_name: str, a: argparse.Namespace) -> di
     from roser_lib.envs import make_env
     from roser_lib.params import expected_counts
     from roser_lib.replay import ReplayBuffer
-    from roser_lib.trainer import train
 
     torch.set_num_threads(1)
     device = resolve_device(device_name)
@@ -138,12 +180,10 @@ def worker(name: str, scale: str, device_name: str, a: argparse.Namespace) -> di
                                   "run.log_every": math.gcd(warm, total), "run.checkpoint_every": 10**9})
         if device.type == "cuda":
             torch.cuda.reset_peak_memory_stats()
-        cpu0 = time.process_time()
-        run = train(rc, progress=False)
-        sps = run.metric("steps_per_second").set_index("agent_step").value
-        t_warm, t_total = warm / sps[warm], total / sps[total]
-        out.update(train_sps=a.run_steps / (t_total - t_warm), train_warmup_steps=warm, train_learning_steps=a.run_steps,
-                   train_wall_s=run.wall_time_s, train_cpu_s=time.process_time() - cpu0,
+        run, wall, cpu = train_phases(rc, warm, total)
+        out.update(train_sps=a.run_steps / wall, train_cpu_sps=a.run_steps / cpu if cpu else None,
+                   train_ms_per_step=1e3 * wall / a.run_steps, train_cpu_ms_per_step=1e3 * cpu / a.run_steps if cpu else None,
+                   train_warmup_steps=warm, train_learning_steps=a.run_steps, train_wall_s=run.wall_time_s,
                    peak_rss_train_mb=_maxrss_mb())
         if device.type == "cuda":
             out["peak_cuda_train_mb"] = torch.cuda.max_memory_allocated() / 2**20
@@ -174,6 +214,7 @@ def worker(name: str, scale: str, device_name: str, a: argparse.Namespace) -> di
         out["encoder_cpu_ms"] = 1e3 * (time.process_time() - cpu0) / burst
         out["encoder_burst_len_timed"] = burst
     out["learn_ms_per_step"] = cfg.agent.replay_ratio * out["update_ms"] + out.get("encoder_ms", 0.0)
+    out["learn_cpu_ms_per_step"] = cfg.agent.replay_ratio * out["update"]["cpu_ms"] + out.get("encoder_cpu_ms", 0.0)
     counts = agent.parameter_counts()
     expected = expected_counts(cfg, obs_dim, act_dim)
     out["params"] = counts
@@ -266,13 +307,16 @@ def markdown(result: dict) -> str:
                 p = r["params"]
                 table.append({"preset": r["preset"], "update ms": r["update_ms"], "encoder ms": r.get("encoder_ms"),
                               "learn ms/step": r["learn_ms_per_step"],
-                              "train steps/s": r.get("train_sps"),
+                              "learn CPU ms/step": r["learn_cpu_ms_per_step"],
+                              "train steps/s": r.get("train_sps"), "train ms/step": r.get("train_ms_per_step"),
+                              "train CPU ms/step": r.get("train_cpu_ms_per_step"),
                               "actor": p["actor"], "critic": p["critic"], "encoder": p.get("encoder"),
                               "agent state MB": r["agent_state_mb"],
                               "peak RSS MB": r.get("peak_rss_train_mb", r["peak_rss_mb"]) if scale == "demo" else r["peak_rss_mb"],
                               "buffer MB @capacity": r["buffer_mb_at_capacity"],
                               "capacity": r["buffer_capacity"]})
-            cols = ["preset", "update ms", "encoder ms", "learn ms/step"] + (["train steps/s"] if scale == "demo" else []) + [
+            cols = ["preset", "update ms", "encoder ms", "learn ms/step", "learn CPU ms/step"] + (
+                ["train steps/s", "train ms/step", "train CPU ms/step"] if scale == "demo" else []) + [
                 "actor", "critic", "encoder", "agent state MB", "peak RSS MB", "buffer MB @capacity", "capacity"]
             parts.append(head + "\n" + md_table(table, cols) + "\n")
     errors = [r for r in rows if "error" in r]
@@ -316,7 +360,7 @@ def run_roser_50k(a: argparse.Namespace, command: str) -> dict:
                  **{"run.cpu_threads": 1, **extra})
     out = HERE / "results" / ("quick" if a.quick else "") / "roser_50k"
     load0 = os.getloadavg()
-    cpu = None
+    cpu, resumed = None, (out / "checkpoint.pt").exists()
     if (out / "manifest.json").exists() and json.loads((out / "manifest.json").read_text()).get("config_hash") == cfg.hash():
         _, log = load_run(out)
         reused = True
@@ -334,7 +378,7 @@ def run_roser_50k(a: argparse.Namespace, command: str) -> dict:
             "last3_eval_mean": float(ev[-3:].mean()), "eval_returns": ev.tolist(),
             "under_15_min": wall < ROSER_LIMIT_S and not a.quick, "reused": reused, "run_dir": str(out),
             "config_hash": cfg.hash(), "torch_threads": 1, "loadavg_start": load0, "loadavg_end": os.getloadavg(),
-            "note": "resumed from a checkpoint: wall time covers the last segment only" if man.get("resumed") else ""}
+            "note": "resumed from a checkpoint: wall time covers the last segment only" if resumed else ""}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -401,7 +445,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for n, s, d in tqdm(jobs, desc="components", unit="preset"):
         r = _spawn(["--_worker", n, s, d, *_tuning_args(a)])
-        r.update(preset=n, scale=s, device=d) if "error" in r else None
+        if "error" in r:
+            r.update(preset=n, scale=s, device=d)
         rows.append(r)
         tqdm.write(f"{s:5s} {d:4s} {n:22s} " + (f"ERROR {r['error'].strip().splitlines()[-1]}" if "error" in r else
                    f"update {r['update_ms']:8.2f} ms  encoder {r.get('encoder_ms', 0):8.2f} ms  "

@@ -54,6 +54,8 @@ def env_dirname(env: str) -> str:
 
 def md_table(rows: list[dict], columns: list[str]) -> str:
     def fmt(v):
+        if v is None:
+            return "-"
         if isinstance(v, float):
             return "nan" if math.isnan(v) else f"{v:.4g}" if abs(v) < 1e4 else f"{v:.0f}"
         return str(v)
@@ -73,10 +75,14 @@ def one_run(env: str, seed: int, steps: int, root: Path, quick: bool, progress: 
         _, log = load_run(out)
         reused = True
     else:
+        resumed = (out / "checkpoint.pt").exists()  # train() resumes it; its wall time then covers the rest only
+        cpu0 = time.process_time()
         run = train(cfg, out_dir=out, progress=progress)
+        write_json(out / "bench_cpu_time.json", {"cpu_time_s": time.process_time() - cpu0, "resumed": resumed})
         log = run.log
         man = json.loads((out / "manifest.json").read_text())
         reused = False
+    side = json.loads((out / "bench_cpu_time.json").read_text()) if (out / "bench_cpu_time.json").exists() else {}
     evals = log[log.metric == "eval_return"].sort_values("agent_step")
     values = evals.value.to_numpy(dtype=float)
     wall = float(man["wall_time_s"])
@@ -85,6 +91,8 @@ def one_run(env: str, seed: int, steps: int, root: Path, quick: bool, progress: 
             "final_eval_return": float(values[-1]), "last3_eval_mean": float(values[-3:].mean()),
             "n_evals": int(len(values)), "eval_steps": evals.agent_step.astype(int).tolist(),
             "eval_returns": values.tolist(), "wall_time_s": wall, "ms_per_agent_step": 1000.0 * wall / agent_steps,
+            "cpu_time_s": side.get("cpu_time_s"), "resumed_from_checkpoint": side.get("resumed"),
+            "cpu_ms_per_agent_step": 1000.0 * side["cpu_time_s"] / agent_steps if side else None,
             "config_hash": cfg.hash(), "run_dir": str(out.relative_to(HERE.parent) if out.is_relative_to(HERE.parent)
                                                       else out),
             "reused": reused, "run_created": man.get("created"), "run_commit": man.get("git_commit")}
@@ -104,6 +112,8 @@ def summarise(runs: list[dict], reps: int) -> dict:
         out[key] = entry
     out["wall_time_s_mean"] = float(np.mean([r["wall_time_s"] for r in runs]))
     out["ms_per_agent_step_mean"] = float(np.mean([r["ms_per_agent_step"] for r in runs]))
+    cpu = [r["cpu_ms_per_agent_step"] for r in runs if r["cpu_ms_per_agent_step"] is not None]
+    out["cpu_ms_per_agent_step_mean"] = float(np.mean(cpu)) if cpu else None
     return out
 
 
@@ -114,7 +124,7 @@ def markdown(result: dict) -> str:
     for env, block in result["envs"].items():
         parts.append(f"\n## {env} ({block['agent_steps']} agent steps, {REFERENCE.get(env, '')})\n")
         rows = [{k: r[k] for k in ("seed", "env_steps", "final_eval_return", "last3_eval_mean", "wall_time_s",
-                                   "ms_per_agent_step")} for r in block["runs"]]
+                                   "ms_per_agent_step", "cpu_ms_per_agent_step")} for r in block["runs"]]
         parts.append(md_table(rows, list(rows[0]) if rows else ["seed"]))
         s = block.get("summary")
         if s:

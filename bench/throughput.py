@@ -43,8 +43,53 @@ HINT = ("stable-baselines3 is not importable in this Python ({err}). It is the o
         "pip install -e .[bench]   (see bench/README.md to install it beside .venv instead of into it)")
 
 
+class _Clock:
+    """Stands in for ``roser_lib.trainer.time``: returns wall time and remembers process CPU time.
+
+    The trainer reads ``time.perf_counter()`` once at the start, once per ``steps_per_second`` log
+    row and once at the end; pairing those calls with the rows gives the CPU time of the learning
+    phase too (on a shared machine CPU time is the steadier figure). The pairing is checked
+    against the logged rates; if it does not match, the CPU figure is left out.
+    """
+
+    def __init__(self):
+        self.calls: list[tuple[float, float]] = []
+
+    def perf_counter(self) -> float:
+        wall = time.perf_counter()
+        self.calls.append((wall, time.process_time()))
+        return wall
+
+    def __getattr__(self, name):
+        return getattr(time, name)
+
+
+def train_phases(cfg, warm: int, total: int):
+    """``train(cfg)`` plus wall and CPU seconds of agent steps (warm, total] (the learning phase)."""
+    import roser_lib.trainer as trainer
+    clock, saved = _Clock(), trainer.time
+    trainer.time = clock
+    try:
+        run = trainer.train(cfg, progress=False)
+    finally:
+        trainer.time = saved
+    rows = run.metric("steps_per_second")
+    steps, sps = rows.agent_step.to_numpy(), rows.value.to_numpy()
+    by_step = dict(zip(steps.tolist(), sps.tolist()))
+    wall = total / by_step[total] - warm / by_step[warm]
+    cpu = None
+    if len(clock.calls) == len(steps) + 2:
+        t0 = clock.calls[0][0]
+        if all(abs((clock.calls[k + 1][0] - t0) - s / r) < 1e-3 * max(1.0, s / r) for k, (s, r) in enumerate(zip(steps, sps))):
+            k_warm, k_total = steps.tolist().index(warm) + 1, steps.tolist().index(total) + 1
+            cpu = clock.calls[k_total][1] - clock.calls[k_warm][1]
+    return run, wall, cpu
+
+
 def md_table(rows: list[dict], columns: list[str]) -> str:
     def fmt(v):
+        if v is None:
+            return "-"
         if isinstance(v, float):
             return "nan" if math.isnan(v) else f"{v:.4g}" if abs(v) < 1e4 else f"{v:.0f}"
         return str(v)
@@ -64,14 +109,13 @@ def our_config(env: str, warmup: int, steps: int, seed: int):
 
 
 def run_ours(env: str, warmup: int, steps: int, seed: int) -> dict:
-    from roser_lib.trainer import train
     cfg = our_config(env, warmup, steps, seed)
-    run = train(cfg, progress=False)
-    sps = run.metric("steps_per_second").set_index("agent_step").value
     total = warmup + steps
-    t_warm, t_total = warmup / sps[warmup], total / sps[total]  # elapsed wall time at those steps
-    return {"impl": "roser_lib", "learning_sps": steps / (t_total - t_warm), "overall_sps": float(sps[total]),
-            "learning_s": t_total - t_warm, "warmup_s": t_warm, "run_wall_s_incl_final_eval": run.wall_time_s,
+    run, wall, cpu = train_phases(cfg, warmup, total)
+    sps = run.metric("steps_per_second").set_index("agent_step").value
+    return {"impl": "roser_lib", "learning_sps": steps / wall, "learning_cpu_sps": steps / cpu if cpu else None,
+            "overall_sps": float(sps[total]), "learning_s": wall, "learning_cpu_s": cpu,
+            "warmup_s": warmup / sps[warmup], "run_wall_s_incl_final_eval": run.wall_time_s,
             "discount": run.extra["discount"], "parameter_counts": run.agent.parameter_counts(),
             "config_hash": cfg.hash()}
 
@@ -85,7 +129,7 @@ def run_sb3(env: str, warmup: int, steps: int, seed: int, discount: float, act_d
     class Stamp(BaseCallback):
         def _on_step(self) -> bool:
             if self.num_timesteps == warmup:
-                self.t_warm = time.perf_counter()
+                self.t_warm, self.cpu_warm = time.perf_counter(), time.process_time()
             return True
 
     torch.set_num_threads(1)
@@ -98,11 +142,12 @@ def run_sb3(env: str, warmup: int, steps: int, seed: int, discount: float, act_d
     cb = Stamp()
     start = time.perf_counter()
     model.learn(total_timesteps=total, callback=cb, progress_bar=False)
-    end = time.perf_counter()
+    end, cpu_end = time.perf_counter(), time.process_time()
     counts = {"actor": sum(p.numel() for p in model.actor.parameters()),
               "critic": sum(p.numel() for p in model.critic.parameters())}
-    return {"impl": "stable-baselines3", "learning_sps": steps / (end - cb.t_warm), "overall_sps": total / (end - start),
-            "learning_s": end - cb.t_warm, "warmup_s": cb.t_warm - start, "parameter_counts": counts,
+    return {"impl": "stable-baselines3", "learning_sps": steps / (end - cb.t_warm),
+            "learning_cpu_sps": steps / (cpu_end - cb.cpu_warm), "overall_sps": total / (end - start),
+            "learning_s": end - cb.t_warm, "learning_cpu_s": cpu_end - cb.cpu_warm, "warmup_s": cb.t_warm - start, "parameter_counts": counts,
             "gradient_steps": int(model._n_updates)}
 
 
@@ -149,29 +194,36 @@ def main(argv: list[str] | None = None) -> int:
     for impl in ("roser_lib", "stable-baselines3"):
         vals = [r["learning_sps"] for r in runs if r["impl"] == impl]
         med = statistics.median(vals)
+        cvals = [r["learning_cpu_sps"] for r in runs if r["impl"] == impl and r["learning_cpu_sps"]]
+        cmed = statistics.median(cvals) if cvals else float("nan")
         summary.append({"impl": impl, "learning_sps_median": med, "ms_per_agent_step": 1000 / med,
-                        "learning_sps_all": vals,
+                        "learning_sps_all": vals, "learning_cpu_sps_median": cmed, "cpu_ms_per_agent_step": 1000 / cmed,
+                        "learning_cpu_sps_all": cvals,
                         "overall_sps_median": statistics.median(r["overall_sps"] for r in runs if r["impl"] == impl),
                         "parameter_counts": next(r["parameter_counts"] for r in runs if r["impl"] == impl)})
     ratio = summary[0]["learning_sps_median"] / summary[1]["learning_sps_median"]
+    cpu_ratio = summary[0]["learning_cpu_sps_median"] / summary[1]["learning_cpu_sps_median"]
     result = manifest(command=command, settings={
         "env": args.env, "warmup_steps": args.warmup, "timed_learning_steps": args.steps, "repeats": args.repeats,
         "hidden": [256, 256], "batch_size": 256, "updates_per_agent_step": 1, "device": "cpu", "torch_threads": 1,
         "optimizer": "AdamW(lr=1e-4, weight_decay=1e-2)", "initial_temperature": 0.01,
         "target_entropy": -0.5 * act_dim, "discount": runs[0]["discount"], "quick": args.quick},
         stable_baselines3_version=stable_baselines3.__version__, runs=runs, summary=summary,
-        ratio_ours_over_sb3=ratio, loadavg_start=load_start, loadavg_end=os.getloadavg())
+        ratio_ours_over_sb3=ratio, cpu_ratio_ours_over_sb3=cpu_ratio, loadavg_start=load_start, loadavg_end=os.getloadavg())
     write_json(json_path, result)
     table = md_table([{"implementation": s["impl"], "agent steps/s (learning)": s["learning_sps_median"],
-                       "ms/agent step": s["ms_per_agent_step"], "steps/s incl. warm-up": s["overall_sps_median"],
+                       "ms/agent step": s["ms_per_agent_step"], "CPU ms/agent step": s["cpu_ms_per_agent_step"],
+                       "steps/s incl. warm-up": s["overall_sps_median"],
                        "actor params": s["parameter_counts"]["actor"], "critic params": s["parameter_counts"]["critic"]}
                       for s in summary],
-                     ["implementation", "agent steps/s (learning)", "ms/agent step", "steps/s incl. warm-up",
+                     ["implementation", "agent steps/s (learning)", "ms/agent step", "CPU ms/agent step",
+                      "steps/s incl. warm-up",
                       "actor params", "critic params"])
     md = (f"# SAC throughput: roser_lib vs stable-baselines3 {stable_baselines3.__version__}\n\n`{command}`\n\n"
           f"commit `{result['git_commit']}`, {result['hardware']['processor']}, torch threads 1, {args.env}, "
           f"{args.warmup} warm-up + {args.steps} timed learning steps, median of {args.repeats} repeat(s), "
-          f"created {result['created']}\n\n{table}\n\nratio (ours / sb3, agent steps per second): **{ratio:.2f}**\n")
+          f"created {result['created']}\n\n{table}\n\nratio (ours / sb3, agent steps per second): **{ratio:.2f}** (wall time), {cpu_ratio:.2f} (process CPU "
+          f"time)\n\nload average at start/end {load_start[0]:.1f}/{result['loadavg_end'][0]:.1f} (2 shared cores)\n")
     atomic_write_text(json_path.with_suffix(".md"), md)
     print(md)
     print(f"wrote {json_path} and {json_path.with_suffix('.md')}")

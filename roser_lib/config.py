@@ -102,6 +102,7 @@ class RepConfig:
     blocks: int = 1
     horizon: int = 5
     update_every: int = 250  # agent steps between hard target copies + encoder bursts
+    replay_ratio: float = 1.0  # encoder updates per agent step: a burst is update_every * replay_ratio updates
     lr: float = 1e-4
     weight_decay: float = 1e-4
     batch_size: int = 256
@@ -239,6 +240,8 @@ def validate(cfg: Config) -> Config:
         sec, key = name.split(".")
         if getattr(getattr(cfg, sec), key) <= 0:
             raise ValueError(f"{name} must be positive, got {getattr(getattr(cfg, sec), key)}")
+    if cfg.rep.replay_ratio <= 0:
+        raise ValueError(f"rep.replay_ratio must be positive, got {cfg.rep.replay_ratio}")
     if cfg.agent.warmup_steps < 0:
         raise ValueError(f"agent.warmup_steps must be >= 0, got {cfg.agent.warmup_steps}")
     return cfg

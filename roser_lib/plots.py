@@ -39,8 +39,18 @@ def set_style() -> None:
                          "axes.titlesize": "medium"})
 
 
+# roser_lib preset names (what train() logs as exp_name) -> the paper's method names
+PRESET_NAMES = {"sac": "SAC", "sac+r": "SAC+R", "sac+os": "SAC+OS", "sac+er": "SAC+ER",
+                "naive-stack": "Naive Stack", "roser": "ROSER", "sac+os+r": "SAC+OS+R",
+                "sac+os+rstar": "SAC+OS+R★", "roser(p)": "ROSER(P)", "sac+rstar": "SAC+R★",
+                "sac+er(u2p)": "SAC+ER(U2P)", "sac+os+er": "SAC+OS+ER", "ddpg": "DDPG",
+                "ddpg+naive-stack": "DDPG+Naive Stack", "ddpg+roser": "DDPG+ROSER"}
+
+
 def method_color(name: str) -> str:
-    """Fixed colour per method; DDPG variants share their SAC counterpart's colour."""
+    """Fixed colour per method (paper names or preset names); DDPG variants share their SAC
+    counterpart's colour."""
+    name = PRESET_NAMES.get(name, name)
     key = name[len("DDPG+"):] if name.startswith("DDPG+") else ("SAC" if name == "DDPG" else name)
     if key in METHOD_COLORS:
         return METHOD_COLORS[key]

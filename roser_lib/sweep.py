@@ -32,7 +32,8 @@ def run_sweep(study: str, presets: list[str], envs: list[str], seeds: list[int],
     extra = dict(overrides or {})
     if steps is not None:
         extra["run.total_agent_steps"] = steps
-    cells = [(p, e, s) for p in presets for e in envs for s in seeds]
+    # seed-major order: a study stopped early still has every preset for its first seeds
+    cells = [(p, e, s) for s in seeds for p in presets for e in envs]
     cfgs = [preset(p, scale, env=e, seed=s, **extra) for p, e, s in cells]  # validate everything up front
     k, n = shard
     start = time.perf_counter()

@@ -9,7 +9,8 @@ Numbered details (the book's implementation-details boxes cite these):
 4. Truncation vs termination. The buffer stores both flags; only termination stops bootstrapping,
    and a truncated transition keeps the real final observation as ``next_obs``.
 5. R schedule. Every ``rep.update_every`` agent steps after warm-up: hard target copy, then a burst
-   of that many encoder updates (replay ratio 1), then ``agent.replay_ratio`` RL updates per step.
+   of ``rep.update_every * rep.replay_ratio`` encoder updates (the paper: 250 x 1), then
+   ``agent.replay_ratio`` RL updates per step.
 6. Evaluation. Deterministic policy (``tanh(mean)``) on a separate env whose episode ``k`` of
    evaluation ``i`` is reset with seed ``seed + 10_000 + i * eval_episodes + k``.
 7. Resume. Checkpoints are written at the first episode end after every ``run.checkpoint_every``
@@ -193,7 +194,7 @@ def train(config: Config, out_dir: str | Path | None = None, resume: bool = True
 
         if t >= cfg.agent.warmup_steps:
             if agent.uses_rep and (t - cfg.agent.warmup_steps) % cfg.rep.update_every == 0:
-                metrics.update(agent.encoder_burst(buffer, cfg.rep.update_every))
+                metrics.update(agent.encoder_burst(buffer, max(1, round(cfg.rep.update_every * cfg.rep.replay_ratio))))
             for _ in range(cfg.agent.replay_ratio):
                 metrics.update(agent.update(buffer, t, total))
 
