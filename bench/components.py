@@ -311,13 +311,13 @@ def markdown(result: dict) -> str:
                               "train steps/s": r.get("train_sps"), "train ms/step": r.get("train_ms_per_step"),
                               "train CPU ms/step": r.get("train_cpu_ms_per_step"),
                               "actor": p["actor"], "critic": p["critic"], "encoder": p.get("encoder"),
-                              "agent state MB": r["agent_state_mb"],
+                              "agent state MB": r["agent_state_mb"], "RSS import MB": r["rss_import_mb"],
                               "peak RSS MB": r.get("peak_rss_train_mb", r["peak_rss_mb"]) if scale == "demo" else r["peak_rss_mb"],
                               "buffer MB @capacity": r["buffer_mb_at_capacity"],
                               "capacity": r["buffer_capacity"]})
             cols = ["preset", "update ms", "encoder ms", "learn ms/step", "learn CPU ms/step"] + (
                 ["train steps/s", "train ms/step", "train CPU ms/step"] if scale == "demo" else []) + [
-                "actor", "critic", "encoder", "agent state MB", "peak RSS MB", "buffer MB @capacity", "capacity"]
+                "actor", "critic", "encoder", "agent state MB", "RSS import MB", "peak RSS MB", "buffer MB @capacity", "capacity"]
             parts.append(head + "\n" + md_table(table, cols) + "\n")
     errors = [r for r in rows if "error" in r]
     if errors:
@@ -339,12 +339,16 @@ def markdown(result: dict) -> str:
                                  "< 15 min"])
                      + f"\n\n`{r50['command']}`, load average at start/end {r50['loadavg_start'][0]:.1f}/"
                        f"{r50['loadavg_end'][0]:.1f}\n")
-    parts.append("\nColumns: *update ms* = one `Agent.update` incl. sampling (median); *encoder ms* = one encoder "
-                 "update (R presets; one per agent step on average); *learn ms/step* = replay_ratio x update + "
-                 "encoder; *train steps/s* = learning phase of a short real run on dmc:cheetah-run; *agent state MB* "
-                 "= parameters, targets and optimiser moments; *peak RSS* = the preset's own subprocess (demo: "
-                 "during the real run; paper: after filling the synthetic buffer, which briefly holds its "
-                 "contents twice); *buffer MB @capacity* = bytes per slot x configured capacity.\n")
+    parts.append("\nColumns: *update ms* = one `Agent.update` incl. sampling (median wall time of single calls); "
+                 "*encoder ms* = one encoder update (R presets; the trainer runs one per agent step on average); "
+                 "*learn ms/step* = replay_ratio x update + encoder (wall); *learn CPU ms/step* = the same from "
+                 "process CPU time (mean per call), the steadier figure on a shared machine; *train steps/s*, "
+                 "*train ms/step*, *train CPU ms/step* = learning phase of a short real run on dmc:cheetah-run "
+                 "(env, acting, RSNorm, replay writes and updates, no evaluation); *agent state MB* = parameters, "
+                 "targets and optimiser moments; *RSS import MB* = ru_maxrss after importing torch and roser_lib; *peak RSS* = ru_maxrss of the preset's own subprocess (demo: "
+                 "during the real run; paper: after filling the synthetic buffer, whose contents are briefly held "
+                 "twice while loading); *buffer MB @capacity* = bytes per slot x configured capacity (demo runs "
+                 "allocate min(capacity, run length) slots).\n")
     return "".join(parts)
 
 
@@ -394,6 +398,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, default=None, help="default bench/results/components.json")
     p.add_argument("--roser-50k", action="store_true", help="only the 50k-step roser demo run (merged into the JSON)")
     p.add_argument("--quick", action="store_true", help="seconds-long sanity run")
+    p.add_argument("--render", action="store_true", help="only rewrite the Markdown from the existing JSON")
     p.add_argument("--_worker", nargs=3, metavar=("PRESET", "SCALE", "DEVICE"), help=argparse.SUPPRESS)
     p.add_argument("--_sampling", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--_result", type=Path, help=argparse.SUPPRESS)
@@ -422,6 +427,10 @@ def main(argv: list[str] | None = None) -> int:
     json_path = a.json or HERE / "results" / ("quick" if a.quick else "") / "components.json"
     previous = json.loads(json_path.read_text()) if json_path.exists() else {}
 
+    if a.render:
+        atomic_write_text(json_path.with_suffix(".md"), markdown(previous))
+        print(markdown(previous))
+        return 0
     if a.roser_50k:
         r50 = run_roser_50k(a, command)
         result = previous or manifest(command=command, presets=[], loadavg_start=os.getloadavg(),

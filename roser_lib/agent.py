@@ -237,7 +237,7 @@ class Agent:
             if self.actor_target is not None:
                 torch._foreach_lerp_(list(self.actor_target.parameters()), list(self.actor.parameters()), tau)
         if cfg.prioritised:
-            metrics["priority_alpha"] = torch.tensor(alpha_p)
+            metrics["priority_alpha"] = torch.tensor(alpha_p, dtype=torch.float64)
         metrics["huber"] = torch.tensor(float(huber))
         return metrics
 

@@ -19,6 +19,7 @@ Index vocabulary used below:
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import torch
@@ -326,7 +327,7 @@ def u2p_alpha(t, total, alpha_final: float = 0.4, start_frac: float = 0.2,
     The quadratic ease-out starts with slope 2α_F/(t_end − t_start) and reaches α_F with zero
     slope, so the switch from uniform to prioritised is continuous.  t and total in agent steps.
     """
-    if not (isinstance(total, (int, float)) and math.isfinite(total) and total > 0):
+    if not (isinstance(total, numbers.Real) and not isinstance(total, bool) and math.isfinite(total) and total > 0):
         raise ValueError(f"total must be a finite number > 0, got {total!r}")
     if not (math.isfinite(alpha_final) and alpha_final >= 0):
         raise ValueError(f"alpha_final must be finite and >= 0, got {alpha_final!r}")
@@ -347,7 +348,7 @@ def u2p_alpha(t, total, alpha_final: float = 0.4, start_frac: float = 0.2,
 
 def beta_schedule(t, total, beta0: float = 0.4) -> float:
     """PER IS exponent annealed linearly β0 → 1 over the run (spec §6); clamped outside [0, T]."""
-    if not (isinstance(total, (int, float)) and math.isfinite(total) and total > 0):
+    if not (isinstance(total, numbers.Real) and not isinstance(total, bool) and math.isfinite(total) and total > 0):
         raise ValueError(f"total must be a finite number > 0, got {total!r}")
     if not 0.0 <= beta0 <= 1.0:
         raise ValueError(f"beta0 must lie in [0, 1], got {beta0!r}")
