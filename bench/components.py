@@ -52,65 +52,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench_common import md_table, train_phases
+
 HERE = Path(__file__).resolve().parent
 SCALE_DIMS = {"demo": ("dmc:cheetah-run", None, None), "paper": ("dmc:dog-run", 223, 38)}
 EPISODE = 500  # agent steps per DMC episode at action repeat 2 (truncation marks in the synthetic buffer)
 ROSER_LIMIT_S = 15 * 60
-
-
-class _Clock:
-    """Stands in for ``roser_lib.trainer.time``: returns wall time and remembers process CPU time.
-
-    The trainer reads ``time.perf_counter()`` once at the start, once per ``steps_per_second`` log
-    row and once at the end; pairing those calls with the rows gives the CPU time of the learning
-    phase too (on a shared machine CPU time is the steadier figure). The pairing is checked
-    against the logged rates; if it does not match, the CPU figure is left out.
-    """
-
-    def __init__(self):
-        self.calls: list[tuple[float, float]] = []
-
-    def perf_counter(self) -> float:
-        wall = time.perf_counter()
-        self.calls.append((wall, time.process_time()))
-        return wall
-
-    def __getattr__(self, name):
-        return getattr(time, name)
-
-
-def train_phases(cfg, warm: int, total: int):
-    """``train(cfg)`` plus wall and CPU seconds of agent steps (warm, total] (the learning phase)."""
-    import roser_lib.trainer as trainer
-    clock, saved = _Clock(), trainer.time
-    trainer.time = clock
-    try:
-        run = trainer.train(cfg, progress=False)
-    finally:
-        trainer.time = saved
-    rows = run.metric("steps_per_second")
-    steps, sps = rows.agent_step.to_numpy(), rows.value.to_numpy()
-    by_step = dict(zip(steps.tolist(), sps.tolist()))
-    wall = total / by_step[total] - warm / by_step[warm]
-    cpu = None
-    if len(clock.calls) == len(steps) + 2:
-        t0 = clock.calls[0][0]
-        if all(abs((clock.calls[k + 1][0] - t0) - s / r) < 1e-3 * max(1.0, s / r) for k, (s, r) in enumerate(zip(steps, sps))):
-            k_warm, k_total = steps.tolist().index(warm) + 1, steps.tolist().index(total) + 1
-            cpu = clock.calls[k_total][1] - clock.calls[k_warm][1]
-    return run, wall, cpu
-
-
-def md_table(rows: list[dict], columns: list[str]) -> str:
-    def fmt(v):
-        if v is None:
-            return "-"
-        if isinstance(v, float):
-            return "nan" if math.isnan(v) else f"{v:.3g}" if abs(v) < 1e3 else f"{v:.0f}"
-        return str(v)
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    lines += ["| " + " | ".join(fmt(r.get(c)) for c in columns) + " |" for r in rows]
-    return "\n".join(lines)
 
 
 def _maxrss_mb() -> float:

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from bench_common import md_table
 from roser_lib.config import preset
 from roser_lib.provenance import atomic_write_text, manifest, write_json
 from roser_lib.stats import aggregate_estimates
@@ -50,18 +51,6 @@ QUICK = {"agent.warmup_steps": 100, "run.eval_every": 150, "run.eval_episodes": 
 
 def env_dirname(env: str) -> str:
     return env.replace(":", "_").replace("/", "_")
-
-
-def md_table(rows: list[dict], columns: list[str]) -> str:
-    def fmt(v):
-        if v is None:
-            return "-"
-        if isinstance(v, float):
-            return "nan" if math.isnan(v) else f"{v:.4g}" if abs(v) < 1e4 else f"{v:.0f}"
-        return str(v)
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    lines += ["| " + " | ".join(fmt(r.get(c, "")) for c in columns) + " |" for r in rows]
-    return "\n".join(lines)
 
 
 def one_run(env: str, seed: int, steps: int, root: Path, quick: bool, progress: bool) -> dict:

@@ -175,7 +175,7 @@ def train(config: Config, out_dir: str | Path | None = None, resume: bool = True
         atomic_write_text(out / "log.csv", log.frame().to_csv(index=False))
 
     obs, _ = env.reset(seed=int(rng.integers(2**31)))
-    start_time, start_t = time.perf_counter(), t
+    start_time, start_cpu, start_t = time.perf_counter(), time.process_time(), t
     bar = tqdm(total=total, initial=t, desc=f"{cfg.run.exp_name} {cfg.run.env} s{cfg.run.seed}", unit="step",
                disable=not progress or progress_disabled(), mininterval=1.0)
     last_eval = float("nan")
@@ -203,6 +203,7 @@ def train(config: Config, out_dir: str | Path | None = None, resume: bool = True
                 log.add(name, env_steps, t, value)
             sps = (t - start_t) / max(time.perf_counter() - start_time, 1e-9)
             log.add("steps_per_second", env_steps, t, sps)
+            log.add("cpu_seconds", env_steps, t, time.process_time() - start_cpu)  # steadier than wall on a shared machine
         if t % cfg.run.eval_every == 0 or t == total:
             result = evaluate(agent, eval_env, cfg.run.eval_episodes,
                               cfg.run.seed + 10_000 + eval_index * cfg.run.eval_episodes)

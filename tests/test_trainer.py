@@ -7,7 +7,7 @@ import pytest
 from roser_lib.config import PRESETS, preset
 from roser_lib.trainer import LOG_COLUMNS, load_run, train
 
-TIMING = {"steps_per_second"}
+TIMING = {"steps_per_second", "cpu_seconds"}
 
 
 def _deterministic(log: pd.DataFrame) -> pd.DataFrame:
