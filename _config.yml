@@ -33,8 +33,9 @@ execute:
   # cache: re-executes a chapter only when its code cells change. The cache does NOT notice changes
   # in roser_lib or in installed packages: `make book`, `make test` and CI clear it and use --all.
   execute_notebooks: cache
-  # Seconds per cell (the default is 30). A cell that takes longer fails the build.
-  timeout: 600
+  # Seconds per cell (the default is 30). A cell that takes longer fails the build; book-mode
+  # training cells take minutes on a loaded 2-core machine, so the limit is generous.
+  timeout: 1800
   run_in_temp: false
   allow_errors: false
   stderr_output: show
