@@ -276,16 +276,17 @@ def markdown(result: dict) -> str:
                                                      "write_then_prioritised_sample_ms"]) + "\n")
     r50 = result.get("roser_50k")
     if r50:
-        verdict = "PASS" if r50["under_15_min"] else "FAIL"
+        cpu_s = r50.get("cpu_time_s")
+        table = {"wall min": r50["wall_time_s"] / 60, "wall ms/step": r50["ms_per_agent_step"],
+                 "CPU min": cpu_s / 60 if cpu_s else None,
+                 "CPU ms/step": 1e3 * cpu_s / r50["agent_steps"] if cpu_s else None,
+                 "final eval return": r50["final_eval_return"], "last-3 eval mean": r50["last3_eval_mean"],
+                 "wall < 15 min": "PASS" if r50["under_15_min"] else "FAIL",
+                 "CPU < 15 min": None if not cpu_s else "PASS" if cpu_s < ROSER_LIMIT_S else "FAIL"}
         parts.append(f"\n## roser, demo scale, {r50['env']}, {r50['agent_steps']} agent steps, torch threads 1\n\n"
-                     + md_table([{"wall min": r50["wall_time_s"] / 60, "ms/agent step": r50["ms_per_agent_step"],
-                                  "CPU min": r50.get("cpu_time_s", float("nan")) / 60 if r50.get("cpu_time_s") else None,
-                                  "final eval return": r50["final_eval_return"],
-                                  "last-3 eval mean": r50["last3_eval_mean"], "< 15 min": verdict}],
-                                ["wall min", "ms/agent step", "CPU min", "final eval return", "last-3 eval mean",
-                                 "< 15 min"])
+                     + md_table([table], list(table))
                      + f"\n\n`{r50['command']}`, load average at start/end {r50['loadavg_start'][0]:.1f}/"
-                       f"{r50['loadavg_end'][0]:.1f}\n")
+                       f"{r50['loadavg_end'][0]:.1f}" + (f". Note: {r50['note']}" if r50.get("note") else "") + "\n")
     parts.append("\nColumns: *update ms* = one `Agent.update` incl. sampling (median wall time of single calls); "
                  "*encoder ms* = one encoder update (R presets; the trainer runs one per agent step on average); "
                  "*learn ms/step* = replay_ratio x update + encoder (wall); *learn CPU ms/step* = the same from "
@@ -327,7 +328,8 @@ def run_roser_50k(a: argparse.Namespace, command: str) -> dict:
             "env_steps": int(man["env_steps"]), "wall_time_s": wall, "cpu_time_s": cpu,
             "ms_per_agent_step": 1e3 * wall / int(man["agent_steps"]), "final_eval_return": float(ev[-1]),
             "last3_eval_mean": float(ev[-3:].mean()), "eval_returns": ev.tolist(),
-            "under_15_min": wall < ROSER_LIMIT_S and not a.quick, "reused": reused, "run_dir": str(out),
+            "under_15_min": wall < ROSER_LIMIT_S and not a.quick, "reused": reused,
+            "run_dir": str(out.relative_to(HERE.parent)),
             "config_hash": cfg.hash(), "torch_threads": 1, "loadavg_start": load0, "loadavg_end": os.getloadavg(),
             "note": "resumed from a checkpoint: wall time covers the last segment only" if resumed else ""}
 
