@@ -11,9 +11,9 @@ high-water mark, with ``torch.set_num_threads(1)`` (one core):
   run fills). Paper scale: dims of ``dmc:dog-run`` (223/38), ``--paper-fill`` transitions (the
   agent is built directly; the environment is never stepped).
 * ``encoder_ms`` (R presets): one encoder update, timed as a burst (``Agent.encoder_burst``) / its
-  length. The trainer runs ``rep.update_every`` encoder updates every ``rep.update_every`` agent
-  steps, i.e. one per agent step on average, so
-  ``learn_ms_per_step = agent.replay_ratio * update_ms + encoder_ms``.
+  length. The trainer runs ``rep.update_every * rep.replay_ratio`` encoder updates every
+  ``rep.update_every`` agent steps (paper 1 per agent step on average, demo 0.5), so
+  ``learn_ms_per_step = agent.replay_ratio * update_ms + rep.replay_ratio * encoder_ms``.
 * ``train_sps`` (demo only): agent steps per second of a short real ``train`` run on
   ``dmc:cheetah-run`` (the preset's own warm-up, then ``--run-steps`` learning steps; only the
   learning phase is timed, from the run's own ``steps_per_second`` log rows). Paper scale is too
@@ -160,8 +160,10 @@ def worker(name: str, scale: str, device_name: str, a: argparse.Namespace) -> di
         out["encoder_ms"] = 1e3 * (time.perf_counter() - t0) / burst
         out["encoder_cpu_ms"] = 1e3 * (time.process_time() - cpu0) / burst
         out["encoder_burst_len_timed"] = burst
-    out["learn_ms_per_step"] = cfg.agent.replay_ratio * out["update_ms"] + out.get("encoder_ms", 0.0)
-    out["learn_cpu_ms_per_step"] = cfg.agent.replay_ratio * out["update"]["cpu_ms"] + out.get("encoder_cpu_ms", 0.0)
+    rep_ratio = cfg.rep.replay_ratio if agent.uses_rep else 0.0
+    out["learn_ms_per_step"] = cfg.agent.replay_ratio * out["update_ms"] + rep_ratio * out.get("encoder_ms", 0.0)
+    out["learn_cpu_ms_per_step"] = (cfg.agent.replay_ratio * out["update"]["cpu_ms"]
+                                    + rep_ratio * out.get("encoder_cpu_ms", 0.0))
     counts = agent.parameter_counts()
     expected = expected_counts(cfg, obs_dim, act_dim)
     out["params"] = counts
@@ -288,8 +290,8 @@ def markdown(result: dict) -> str:
                      + f"\n\n`{r50['command']}`, load average at start/end {r50['loadavg_start'][0]:.1f}/"
                        f"{r50['loadavg_end'][0]:.1f}" + (f". Note: {r50['note']}" if r50.get("note") else "") + "\n")
     parts.append("\nColumns: *update ms* = one `Agent.update` incl. sampling (median wall time of single calls); "
-                 "*encoder ms* = one encoder update (R presets; the trainer runs one per agent step on average); "
-                 "*learn ms/step* = replay_ratio x update + encoder (wall); *learn CPU ms/step* = the same from "
+                 "*encoder ms* = one encoder update (R presets; the trainer runs rep.replay_ratio per agent step on average: 1 at paper scale, 0.5 at demo); "
+                 "*learn ms/step* = agent.replay_ratio x update + rep.replay_ratio x encoder (wall); *learn CPU ms/step* = the same from "
                  "process CPU time (mean per call), the steadier figure on a shared machine; *train steps/s*, "
                  "*train ms/step*, *train CPU ms/step* = learning phase of a short real run on dmc:cheetah-run "
                  "(env, acting, RSNorm, replay writes and updates, no evaluation); *agent state MB* = parameters, "

@@ -49,6 +49,12 @@ def trainable(module: torch.nn.Module):
         module.requires_grad_(False)
 
 
+def adamw(params, **kwargs) -> torch.optim.AdamW:
+    """AdamW with the fused kernel: one pass over all tensors. On CPU with small networks the
+    per-tensor loop of the default implementation costs ~3x more than the update itself."""
+    return torch.optim.AdamW(params, fused=True, **kwargs)
+
+
 def _frozen_copy(module: torch.nn.Module) -> torch.nn.Module:
     target = copy.deepcopy(module)
     target.requires_grad_(False)
@@ -66,8 +72,8 @@ class Agent:
             self.encoder = MRQEncoder(obs_dim, act_dim, r, backbone=n.backbone).to(device)
             self.encoder.requires_grad_(False)
             self.encoder_target = _frozen_copy(self.encoder)
-            self.encoder_opt = torch.optim.AdamW(self.encoder.parameters(), lr=r.lr, weight_decay=r.weight_decay,
-                                                 betas=a.adam_betas, foreach=True)
+            self.encoder_opt = adamw(self.encoder.parameters(), lr=r.lr, weight_decay=r.weight_decay,
+                                     betas=a.adam_betas)
             self.bins = reward_bins(r.reward_bins, r.reward_range, device=device)
         actor_in = obs_dim if not self.uses_rep else r.zs_dim + (obs_dim if r.bypass else 0)
         critic_in = obs_dim + act_dim
@@ -78,12 +84,11 @@ class Agent:
         self.critic = TwinCritic(critic_in, n.backbone, n.critic_hidden, n.critic_blocks).to(device)
         self.critic_target = _frozen_copy(self.critic)
         self.actor_target = _frozen_copy(self.actor) if a.algo == "ddpg" else None
-        opt = dict(betas=a.adam_betas, weight_decay=a.weight_decay, foreach=True)  # one kernel per step, not per tensor
-        self.actor_opt = torch.optim.AdamW(self.actor.parameters(), lr=a.actor_lr, **opt)
-        self.critic_opt = torch.optim.AdamW(self.critic.parameters(), lr=a.critic_lr, **opt)
+        opt = dict(betas=a.adam_betas, weight_decay=a.weight_decay)
+        self.actor_opt = adamw(self.actor.parameters(), lr=a.actor_lr, **opt)
+        self.critic_opt = adamw(self.critic.parameters(), lr=a.critic_lr, **opt)
         self.log_alpha = torch.tensor(float(np.log(a.initial_temperature)), device=device, requires_grad=True)
-        self.alpha_opt = torch.optim.AdamW([self.log_alpha], lr=a.temperature_lr, betas=a.adam_betas,
-                                           weight_decay=0.0)
+        self.alpha_opt = adamw([self.log_alpha], lr=a.temperature_lr, betas=a.adam_betas, weight_decay=0.0)
         self.target_entropy = a.target_entropy_per_action_dim * act_dim
 
     # ------------------------------------------------------------------ features

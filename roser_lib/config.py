@@ -11,8 +11,11 @@ Scales:
   residual block, batch 64, replay ratio 1, 2k warm-up steps, and learning rate 3e-4 (SAC's
   original value) instead of the paper's 1e-4, because demo runs are 10-100x shorter than the
   paper's 500k agent steps and at 1e-4 SAC does not learn Pendulum within 10k steps (measured:
-  ``bench/sac_learning.py``). Every preset gets the same scale changes, so the components, the
-  thing the book compares, are exactly the paper's.
+  ``bench/sac_learning.py``). With R the encoder gets one update every other agent step
+  (``rep.replay_ratio`` 0.5: bursts of 125 every 250 steps, where the paper has 250), so that a
+  50k-step ``roser`` run fits in 15 minutes on one CPU core (``bench/components.py --roser-50k``).
+  Every preset gets the same scale changes, so the components, the thing the book compares, are
+  exactly the paper's.
 * ``smoke``: seconds; numbers are meaningless. Used by tests, CI and nbval.
 """
 from __future__ import annotations
@@ -292,7 +295,7 @@ SCALE_OVERRIDES: dict[str, dict[str, Any]] = {
         "agent.temperature_lr": 3e-4,
         "net.critic_hidden": 64, "net.actor_hidden": 64, "net.critic_blocks": 1,
         "rep.zs_dim": 64, "rep.za_dim": 32, "rep.zsa_dim": 64, "rep.hidden": 64,
-        "rep.batch_size": 64, "rep.lr": 3e-4,
+        "rep.batch_size": 64, "rep.lr": 3e-4, "rep.replay_ratio": 0.5,
     },
     "smoke": {
         "run.total_agent_steps": 300, "run.eval_every": 150, "run.eval_episodes": 1,
