@@ -21,6 +21,8 @@ start are listed under ``not_run`` in the JSON, never filled in.
     MUJOCO_GL=disable TQDM_DISABLE=1 .venv/bin/python bench/sac_learning.py
     ... bench/sac_learning.py --envs gym:Pendulum-v1 --seeds 0 1 2
     ... bench/sac_learning.py --quick          # seconds; numbers meaningless
+    ... bench/sac_learning.py --envs dmc:cartpole-swingup --seeds 4 --set net.critic_hidden=256 \
+        --set net.actor_hidden=256 --out bench/results/sac_wide --json bench/results/sac_wide.json
 """
 from __future__ import annotations
 
@@ -37,6 +39,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from bench_common import md_table
+from roser_lib.cli import parse_sets
 from roser_lib.config import preset
 from roser_lib.provenance import atomic_write_text, manifest, write_json
 from roser_lib.stats import aggregate_estimates
@@ -53,8 +56,10 @@ def env_dirname(env: str) -> str:
     return env.replace(":", "_").replace("/", "_")
 
 
-def one_run(env: str, seed: int, steps: int, root: Path, quick: bool, progress: bool) -> dict:
-    cfg = preset("sac", "demo", env=env, seed=seed, total_agent_steps=steps, **(QUICK if quick else {}))
+def one_run(env: str, seed: int, steps: int, root: Path, quick: bool, progress: bool,
+            overrides: dict | None = None) -> dict:
+    cfg = preset("sac", "demo", env=env, seed=seed, total_agent_steps=steps,
+                 **{**(QUICK if quick else {}), **(overrides or {})})
     out = root / env_dirname(env) / f"seed{seed}"
     if (out / "manifest.json").exists():
         man = json.loads((out / "manifest.json").read_text())
@@ -110,6 +115,9 @@ def markdown(result: dict) -> str:
     parts = [f"# SAC learning check (demo scale)\n\n`{result['command']}`\n\n"
              f"commit `{result['git_commit']}`, {result['hardware']['processor']}, "
              f"torch threads {result['torch_threads']}, created {result['created']}\n"]
+    if result["protocol"].get("overrides"):
+        parts.append("\nOverrides of the demo preset: " + ", ".join(
+            f"`{k}={v}`" for k, v in result["protocol"]["overrides"].items()) + "\n")
     for env, block in result["envs"].items():
         parts.append(f"\n## {env} ({block['agent_steps']} agent steps, {REFERENCE.get(env, '')})\n")
         rows = [{k: r[k] for k in ("seed", "env_steps", "final_eval_return", "last3_eval_mean", "wall_time_s",
@@ -142,6 +150,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="start no new run after this much wall time (finished runs are kept)")
     p.add_argument("--quick", action="store_true", help="seconds-long sanity run (seed 0, 300 steps)")
     p.add_argument("--progress", action="store_true", help="per-run progress bars")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config field of every run (repeatable); use with --out and --json")
     args = p.parse_args(argv)
     if args.quick:
         args.seeds, args.steps = args.seeds or [0], args.steps or 300
@@ -158,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     load_start = os.getloadavg()
     blocks: dict = {}
     jobs = [(env, s) for env in args.envs for s in args.seeds]
+    overrides = parse_sets(args.set)
     for env in args.envs:
         steps = args.steps or DEFAULT_STEPS.get(env, 50_000)
         blocks[env] = {"agent_steps": steps, "seeds_requested": args.seeds, "runs": [], "not_run": []}
@@ -168,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
             stopped = True
             block["not_run"].append(seed)
             continue
-        r = one_run(env, seed, block["agent_steps"], root, args.quick, args.progress)
+        r = one_run(env, seed, block["agent_steps"], root, args.quick, args.progress, overrides)
         block["runs"].append(r)
         tqdm.write(f"{env} seed {seed}: final {r['final_eval_return']:.1f}, last-3 {r['last3_eval_mean']:.1f}, "
                    f"{r['wall_time_s']:.0f} s, {r['ms_per_agent_step']:.2f} ms/step"
@@ -178,6 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         block["complete"] = not block["not_run"]
 
     result = manifest(command=command, protocol={"preset": "sac", "scale": "demo", "quick": args.quick,
+                                                 "overrides": overrides,
                                                  "ci": "95% percentile bootstrap over seeds (rliable "
                                                        "StratifiedIndependentBootstrap via roser_lib.stats)",
                                                  "reps": args.reps},

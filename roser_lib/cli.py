@@ -7,7 +7,7 @@ import sys
 from .config import PRESETS, SCALES, diff, flatten, preset
 
 
-def _parse_sets(pairs: list[str]) -> dict[str, str]:
+def parse_sets(pairs: list[str]) -> dict[str, str]:
     out = {}
     for pair in pairs:
         if "=" not in pair:
@@ -18,7 +18,7 @@ def _parse_sets(pairs: list[str]) -> dict[str, str]:
 
 
 def _config_from_args(args) -> "object":
-    overrides = _parse_sets(args.set or [])
+    overrides = parse_sets(args.set or [])
     if args.steps is not None:
         overrides["run.total_agent_steps"] = args.steps
     if getattr(args, "device", None):
@@ -49,7 +49,7 @@ def _cmd_sweep(args) -> int:
     except (ValueError, AssertionError):
         raise ValueError(f"--shard expects K/N with 0 <= K < N (e.g. 0/4), got {args.shard!r}") from None
     run_sweep(args.study, presets=args.presets, envs=args.envs, seeds=args.seeds, scale=args.scale, steps=args.steps,
-              overrides=_parse_sets(args.set or []), root=args.root, shard=shard,
+              overrides=parse_sets(args.set or []), root=args.root, shard=shard,
               command="python -m roser_lib " + " ".join(sys.argv[1:]))
     return 0
 

@@ -115,6 +115,11 @@ class RepConfig:
     reward_bins: int = 65
     reward_range: float = 10.0  # bins at symexp(linspace(-range, range, bins))
 
+    @property
+    def burst_updates(self) -> int:
+        """Encoder updates per burst: ``update_every * replay_ratio`` (paper 250, demo 125)."""
+        return max(1, round(self.update_every * self.replay_ratio))
+
 
 @dataclass
 class ReplayConfig:

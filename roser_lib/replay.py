@@ -6,6 +6,10 @@ therefore stores RAW priorities and applies the exponent at sampling time, so α
 call (U2P changes it every agent step).  Sampling is exact for any α: P(i) = p_i^α / Σ_k p_k^α is
 computed with a float64 cumulative sum and ``torch.searchsorted`` over the stored priorities each
 time the priorities or α changed (spec §6, last bullet) -- there is no sum tree that could go stale.
+The price is O(N) work per prioritised draw (``bench/components.py`` measures it against N): small
+next to a paper-scale update, and a sum tree could not serve an α that changes every step anyway.
+On CUDA a prioritised update waits for the device once, for the input checks of
+:meth:`ReplayBuffer.update_priorities`; the running max priority stays on the device.
 
 Storage is preallocated torch tensors on ``device``; observations are stored raw (spec §3: RSNorm is
 applied at use time with the current statistics).  All randomness comes from torch's global RNG on
@@ -99,7 +103,10 @@ class ReplayBuffer:
         self._priority = torch.zeros(capacity, dtype=torch.float64, **kw)
         self._ptr = 0          # next physical slot to write
         self._size = 0
-        self._max_priority = 1.0
+        # Kept on the device: new transitions copy it tensor-to-tensor, so writing and raising it
+        # never waits for the GPU (spec §6: initially 1.0, then the running max).
+        self._max_priority = torch.ones((), dtype=torch.float64, **kw)
+        self._zero_priority_written = False  # only then can all priorities be 0 (see _cdf)
         self._version = 0      # bumped on every change of contents (window cache key)
         self._prio_version = 0 # bumped on every change of priorities (cdf cache key)
         self._window_cache: tuple | None = None   # (version, horizon, valid physical starts)
@@ -140,18 +147,23 @@ class ReplayBuffer:
             raise ValueError(f"idx has {idx.numel()} entries but priorities has {pr.numel()}")
         if idx.numel() == 0:
             return
-        if not bool(torch.isfinite(pr).all()) or bool((pr < 0).any()):
+        # every check in one device->host transfer: on CUDA each bool() would be a sync
+        bad_prio, bad_idx, zero = torch.stack([~torch.isfinite(pr).all() | (pr < 0).any(),
+                                               (idx < 0).any() | (idx >= self._size).any(),
+                                               (pr == 0).any()]).tolist()
+        if bad_prio:
             raise ValueError(f"priorities must be finite and >= 0, got min {pr.min().item()!r}, "
                              f"max {pr.max().item()!r}")
-        if bool((idx < 0).any()) or bool((idx >= self._size).any()):
+        if bad_idx:
             raise ValueError(f"idx must lie in [0, {self._size}), got range "
                              f"[{idx.min().item()}, {idx.max().item()}]")
+        self._zero_priority_written |= zero
         # keep the last occurrence of each duplicated index (stable sort, O(B log B))
         sidx, perm = torch.sort(idx, stable=True)
         keep = torch.ones_like(sidx, dtype=torch.bool)
         keep[:-1] = sidx[1:] != sidx[:-1]
         self._priority[sidx[keep]] = pr[perm[keep]]
-        self._max_priority = max(self._max_priority, float(pr.max()))
+        torch.maximum(self._max_priority, pr.max(), out=self._max_priority)
         self._prio_version += 1
 
     # ------------------------------------------------------------------ reading
@@ -161,7 +173,7 @@ class ReplayBuffer:
     @property
     def max_priority(self) -> float:
         """Running max of written priorities, initially 1.0 (spec §6); new transitions get it."""
-        return self._max_priority
+        return float(self._max_priority)
 
     def _require(self, n: int, what: str) -> None:
         _check_positive_int(what, n)
@@ -191,7 +203,8 @@ class ReplayBuffer:
         p = self._priority[: self._size]
         w = p if alpha == 1.0 else p.pow(alpha)
         cdf = torch.cumsum(w, 0)
-        if not float(cdf[-1]) > 0.0:
+        # new items get max_priority >= 1, so the total can only be 0 after zeros were written
+        if self._zero_priority_written and not float(cdf[-1]) > 0.0:
             raise ValueError(f"all stored priorities are zero; cannot sample with alpha={alpha}")
         self._cdf_cache = (self._prio_version, alpha, cdf)
         return cdf
@@ -296,7 +309,7 @@ class ReplayBuffer:
         d = {k: v[:n].detach().cpu().clone() for k, v in self._storage().items()}
         d.update(obs_dim=self.obs_dim, act_dim=self.act_dim, capacity=self.capacity,
                  prioritised=self.prioritised, ptr=self._ptr, size=n,
-                 max_priority=self._max_priority)
+                 max_priority=float(self._max_priority), zero_priority_written=self._zero_priority_written)
         return d
 
     def load_state_dict(self, d: dict) -> None:
@@ -313,7 +326,8 @@ class ReplayBuffer:
             v.zero_()
             v[:n] = d[k].to(device=self.device, dtype=v.dtype)
         self._size, self._ptr = n, ptr
-        self._max_priority = float(d["max_priority"])
+        self._max_priority.fill_(float(d["max_priority"]))
+        self._zero_priority_written = bool(d["zero_priority_written"])
         self._version += 1
         self._prio_version += 1
         self._window_cache = self._cdf_cache = None

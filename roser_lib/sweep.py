@@ -1,8 +1,9 @@
 """Studies: presets x envs x seeds into ``data/runs/<study>/`` in long format, resumable.
 
 Each cell is one :func:`roser_lib.trainer.train` run in ``<root>/<study>/cells/<preset>/<env>/seed<k>``;
-a cell whose ``manifest.json`` exists is finished and skipped, an unfinished one resumes from its
-checkpoint. ``shard=(k, n)`` runs every n-th cell starting at k, so a cluster array job can split a
+a cell whose ``manifest.json`` exists is finished and skipped (after checking that it was made by
+the same config: a preset that changed since makes the sweep stop with the cell named, rather than
+mix old and new runs), an unfinished one resumes from its checkpoint. ``shard=(k, n)`` runs every n-th cell starting at k, so a cluster array job can split a
 study; :func:`collect` then merges all finished cells into ``results.csv`` + ``manifest.json``.
 """
 from __future__ import annotations
@@ -41,9 +42,15 @@ def run_sweep(study: str, presets: list[str], envs: list[str], seeds: list[int],
     for (name, env, seed), cfg in tqdm(mine, desc=f"study {study}", unit="run", disable=progress_disabled()):
         out = _cell_dir(study_dir, name, env, seed)
         if (out / "manifest.json").exists():
+            done = json.loads((out / "manifest.json").read_text()).get("config_hash")
+            if done != cfg.hash():
+                raise ValueError(f"{out} holds a finished run of another config (hash {done}, now {cfg.hash()}): "
+                                 f"the preset {name!r} or the overrides changed since; delete the study's cells "
+                                 f"to regenerate it, or use another --study")
             continue
         train(cfg, out_dir=out, progress=False)
-    return collect(study, root=root, command=command, wall_time_s=time.perf_counter() - start, scale=scale)
+    return collect(study, root=root, command=command, wall_time_s=time.perf_counter() - start, scale=scale,
+                   overrides=extra)
 
 
 def collect(study: str, root: str | Path | None = None, command: str | None = None, **extra) -> pd.DataFrame:

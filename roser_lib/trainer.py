@@ -16,7 +16,8 @@ Numbered details (the book's implementation-details boxes cite these):
 7. Resume. Checkpoints are written at the first episode end after every ``run.checkpoint_every``
    agent steps, before the next reset seed is drawn: training episodes are reset with seeds drawn
    from the run's own RNG, so a resumed run repeats the uninterrupted one exactly on CPU. A crash
-   loses at most one checkpoint interval plus one episode.
+   loses at most one checkpoint interval plus one episode. Wall and CPU time accumulate over the
+   segments of a resumed run (``manifest.json``: ``wall_time_s``, ``cpu_time_s``, ``segments``).
 """
 from __future__ import annotations
 
@@ -143,6 +144,8 @@ def train(config: Config, out_dir: str | Path | None = None, resume: bool = True
     rng = np.random.default_rng(cfg.run.seed)
     log = _Logger(cfg)
     t = env_steps = eval_index = last_ckpt = 0
+    prior_wall = prior_cpu = 0.0  # time spent in earlier segments of a resumed run
+    segments = 1
     ep_return = 0.0
     metrics: dict = {}
 
@@ -162,6 +165,8 @@ def train(config: Config, out_dir: str | Path | None = None, resume: bool = True
         t, env_steps, eval_index, last_ckpt = ckpt["t"], ckpt["env_steps"], ckpt["eval_index"], ckpt["t"]
         log = _Logger(cfg, rows=ckpt["log_rows"])
         metrics = ckpt["metrics"]  # the latest value of every metric, in the order they first appeared
+        prior_wall, prior_cpu = ckpt["elapsed_wall_s"], ckpt["elapsed_cpu_s"]
+        segments = ckpt["segments"] + 1
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "config.json", cfg.to_json() + "\n")
@@ -170,7 +175,9 @@ def train(config: Config, out_dir: str | Path | None = None, resume: bool = True
         buf = io.BytesIO()
         torch.save({"config": cfg.to_dict(), "agent": agent.state_dict(), "buffer": buffer.state_dict(),
                     "trainer_rng": rng.bit_generator.state, "rng": _rng_state(), "t": t, "env_steps": env_steps,
-                    "eval_index": eval_index, "log_rows": log.rows, "metrics": metrics}, buf)
+                    "eval_index": eval_index, "log_rows": log.rows, "metrics": metrics, "segments": segments,
+                    "elapsed_wall_s": prior_wall + time.perf_counter() - start_time,
+                    "elapsed_cpu_s": prior_cpu + time.process_time() - start_cpu}, buf)
         atomic_write_bytes(out / CHECKPOINT, buf.getvalue())
         atomic_write_text(out / "log.csv", log.frame().to_csv(index=False))
 
@@ -182,7 +189,7 @@ def train(config: Config, out_dir: str | Path | None = None, resume: bool = True
     while t < total:
         if _interrupt_at is not None and t >= _interrupt_at:
             bar.close()
-            return Run(cfg, log.frame(), agent, out, time.perf_counter() - start_time, {"interrupted": True})
+            return Run(cfg, log.frame(), agent, out, prior_wall + time.perf_counter() - start_time, {"interrupted": True})
         agent.observe(obs)
         action = rng.uniform(-1.0, 1.0, act_dim).astype(np.float32) if t < cfg.agent.warmup_steps else agent.act(obs)
         next_obs, reward, terminated, truncated, info = env.step(action)
@@ -194,7 +201,7 @@ def train(config: Config, out_dir: str | Path | None = None, resume: bool = True
 
         if t >= cfg.agent.warmup_steps:
             if agent.uses_rep and (t - cfg.agent.warmup_steps) % cfg.rep.update_every == 0:
-                metrics.update(agent.encoder_burst(buffer, max(1, round(cfg.rep.update_every * cfg.rep.replay_ratio))))
+                metrics.update(agent.encoder_burst(buffer, cfg.rep.burst_updates))
             for _ in range(cfg.agent.replay_ratio):
                 metrics.update(agent.update(buffer, t, total))
 
@@ -203,7 +210,7 @@ def train(config: Config, out_dir: str | Path | None = None, resume: bool = True
                 log.add(name, env_steps, t, value)
             sps = (t - start_t) / max(time.perf_counter() - start_time, 1e-9)
             log.add("steps_per_second", env_steps, t, sps)
-            log.add("cpu_seconds", env_steps, t, time.process_time() - start_cpu)  # steadier than wall on a shared machine
+            log.add("cpu_seconds", env_steps, t, prior_cpu + time.process_time() - start_cpu)  # steadier than wall on a shared machine
         if t % cfg.run.eval_every == 0 or t == total:
             result = evaluate(agent, eval_env, cfg.run.eval_episodes,
                               cfg.run.seed + 10_000 + eval_index * cfg.run.eval_episodes)
@@ -223,11 +230,13 @@ def train(config: Config, out_dir: str | Path | None = None, resume: bool = True
         else:
             obs = next_obs
     bar.close()
-    wall = time.perf_counter() - start_time
+    wall = prior_wall + time.perf_counter() - start_time  # all segments of a resumed run
+    cpu = prior_cpu + time.process_time() - start_cpu
     frame = log.frame()
     if out is not None:
         atomic_write_text(out / "log.csv", frame.to_csv(index=False))
-        write_json(out / "manifest.json", manifest(config_hash=cfg.hash(), wall_time_s=wall, agent_steps=t,
+        write_json(out / "manifest.json", manifest(config_hash=cfg.hash(), wall_time_s=wall, cpu_time_s=cpu,
+                                                   segments=segments, agent_steps=t,
                                                    env_steps=env_steps, device=str(device),
                                                    parameter_counts=agent.parameter_counts(),
                                                    buffer_bytes=buffer.memory_bytes()))

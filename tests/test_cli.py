@@ -65,3 +65,8 @@ def test_sweep_collects_a_long_format_study(tmp_path):
     assert set(results.exp_name) == {"sac", "sac+os"} and set(results.seed) == {0, 1}
     manifest = json.loads((tmp_path / "tiny" / "manifest.json").read_text())
     assert len(manifest["cells"]) == 4 and "sweep" in manifest["command"]
+    assert manifest["overrides"] == {"warmup_steps": "100", "run.total_agent_steps": 150}
+    # the same study with a changed config must not silently keep the old cells
+    proc = cli("sweep", "--study", "tiny", "--presets", "sac", "--envs", "gym:Pendulum-v1", "--seeds", "0",
+               "--scale", "smoke", "--steps", "150", "--set", "agent.batch_size=8", "--root", str(tmp_path), check=False)
+    assert proc.returncode != 0 and "another config" in proc.stderr and "seed0" in proc.stderr

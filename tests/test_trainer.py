@@ -1,8 +1,11 @@
 """Training: every preset runs on DMC and Gym; seeded runs repeat; a resumed run equals an uninterrupted one."""
+import json
 import math
+import time
 
 import pandas as pd
 import pytest
+import torch
 
 from roser_lib.config import PRESETS, preset
 from roser_lib.trainer import LOG_COLUMNS, load_run, train
@@ -45,11 +48,17 @@ def test_killed_and_resumed_run_gives_the_uninterrupted_log(tmp_path, name):
     full = train(cfg, out_dir=tmp_path / "full", progress=False).log
     crashed = train(cfg, out_dir=tmp_path / "resumed", progress=False, _interrupt_at=330)
     assert crashed.extra.get("interrupted") and (tmp_path / "resumed" / "checkpoint.pt").exists()
+    ckpt = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=False)
+    start = time.perf_counter()
     resumed = train(cfg, out_dir=tmp_path / "resumed", progress=False).log
+    second_segment = time.perf_counter() - start
     pd.testing.assert_frame_equal(_deterministic(full), _deterministic(resumed))
     cfg_back, log_back = load_run(tmp_path / "resumed")
     assert cfg_back == cfg and len(log_back) == len(resumed)
-    assert (tmp_path / "resumed" / "manifest.json").exists()
+    man = json.loads((tmp_path / "resumed" / "manifest.json").read_text())
+    assert man["segments"] == 2  # time of the first segment is carried over, not lost
+    assert 0 < man["wall_time_s"] - ckpt["elapsed_wall_s"] <= second_segment
+    assert man["cpu_time_s"] > ckpt["elapsed_cpu_s"] > 0
 
 
 def test_resume_refuses_a_checkpoint_from_another_config(tmp_path):
