@@ -75,7 +75,8 @@ def _synthetic_state(n: int, obs_dim: int, act_dim: int, capacity: int, prioriti
             "terminated": torch.zeros(n, dtype=torch.bool), "truncated": truncated,
             "priority": (torch.rand(n, generator=g, dtype=torch.float64) * 2 + 0.01),
             "obs_dim": obs_dim, "act_dim": act_dim, "capacity": capacity, "prioritised": prioritised,
-            "ptr": n % capacity, "size": n, "max_priority": 2.01}
+            "ptr": n % capacity, "size": n, "max_priority": 2.01,
+            "zero_priority_written": False}
 
 
 def _sync(device) -> None:
@@ -250,7 +251,9 @@ def markdown(result: dict) -> str:
             d = sel[0]
             head = (f"\n## {scale} scale, {device} (dims of {d['env_dims_of']}: obs {d['obs_dim']}, act {d['act_dim']}; "
                     f"batch {d['batch_size']}, replay ratio {d['replay_ratio']}; update timed on "
-                    f"{d['filled_transitions']} stored transitions)\n")
+                    f"{d['filled_transitions']} stored transitions; measured at commit "
+                    f"{', '.join(sorted({str(r.get('git_commit') or result['git_commit'])[:12] for r in sel}))}, "
+                    f"{min(str(r.get('created') or result['created']) for r in sel)[:10]})\n")
             table = []
             for r in sel:
                 p = r["params"]
@@ -300,6 +303,20 @@ def markdown(result: dict) -> str:
                  "twice while loading); *buffer MB @capacity* = bytes per slot x configured capacity (demo runs "
                  "allocate min(capacity, run length) slots).\n")
     return "".join(parts)
+
+
+def _merge_previous(rows: list[dict], previous: dict) -> list[dict]:
+    """Keep the previous JSON's rows for (preset, scale, device) not measured now, each marked with
+    the commit and date it was measured at, so ``--scales demo`` refreshes one half of the table."""
+    from roser_lib.provenance import git_commit
+    now = git_commit()
+    for r in rows:
+        r["git_commit"], r["created"] = now, time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    done = {(r["preset"], r["scale"], r["device"]) for r in rows}
+    kept = [{**r, "git_commit": r.get("git_commit") or previous.get("git_commit"),
+             "created": r.get("created") or previous.get("created")}
+            for r in previous.get("presets", []) if (r["preset"], r["scale"], r["device"]) not in done]
+    return rows + kept
 
 
 def run_roser_50k(a: argparse.Namespace, command: str) -> dict:
@@ -411,11 +428,14 @@ def main(argv: list[str] | None = None) -> int:
         tqdm.write(f"{s:5s} {d:4s} {n:22s} " + (f"ERROR {r['error'].strip().splitlines()[-1]}" if "error" in r else
                    f"update {r['update_ms']:8.2f} ms  encoder {r.get('encoder_ms', 0):8.2f} ms  "
                    f"train {r.get('train_sps', float('nan')):6.1f} steps/s  peak RSS {r['peak_rss_mb']:.0f} MB"))
+    rows = _merge_previous(rows, previous)
     sampling = None
     if a.sampling_sizes:
         sizes = [min(x, 20_000) for x in a.sampling_sizes[:1]] if a.quick else a.sampling_sizes
         res = _spawn(["--_sampling", "--sampling-sizes", *map(str, sizes)])
-        sampling = res.get("rows", res)
+        sampling = res.get("rows", [])
+        if "error" in res:
+            tqdm.write(f"sampling ERROR {res['error'].strip().splitlines()[-1]}")
     result = manifest(command=command, settings={
         "torch_threads": 1, "demo_dims_of": "dmc:cheetah-run", "paper_dims": "dmc:dog-run (223/38)",
         "run_learning_steps": a.run_steps, "paper_fill": a.paper_fill, "update_timing_t_frac": 0.9,

@@ -23,6 +23,7 @@ start are listed under ``not_run`` in the JSON, never filled in.
     ... bench/sac_learning.py --quick          # seconds; numbers meaningless
     ... bench/sac_learning.py --envs dmc:cartpole-swingup --seeds 4 --set net.critic_hidden=256 \
         --set net.actor_hidden=256 --out bench/results/sac_wide --json bench/results/sac_wide.json
+    ... bench/sac_learning.py --envs dmc:cartpole-swingup --seeds 4 --pole-stats ...   # what the policy does
 """
 from __future__ import annotations
 
@@ -56,8 +57,33 @@ def env_dirname(env: str) -> str:
     return env.replace(":", "_").replace("/", "_")
 
 
+def pole_stats(agent, env_name: str, seed: int) -> dict:
+    """What the trained policy does with the pole: one deterministic episode of a DMC cartpole task.
+
+    The observation is ``[x, cos θ, sin θ, ẋ, θ̇]`` (θ = 0 upright). A policy that swings up and
+    balances spends most of the episode upright with little angular speed; one that spins the
+    pole round and round collects about half the upright reward at high |θ̇| and many rotations.
+    """
+    from roser_lib.envs import make_env
+    env = make_env(env_name, seed)
+    obs, _ = env.reset(seed=seed)
+    observations, total, done = [obs], 0.0, False
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(agent.act(obs, deterministic=True))
+        observations.append(obs)
+        total += float(reward)
+        done = terminated or truncated
+    o = np.asarray(observations, dtype=float)
+    angle = np.unwrap(np.arctan2(o[:, 2], o[:, 1]))
+    return {"episode_return": total, "upright_fraction": float((o[:, 1] > 0.95).mean()),
+            "mean_abs_angular_velocity": float(np.abs(o[:, 4]).mean()),
+            "rotations": float(abs(angle[-1] - angle[0]) / (2 * np.pi)),
+            "final_upright_fraction_last_half": float((o[len(o) // 2:, 1] > 0.95).mean()),
+            "eval_seed": seed}
+
+
 def one_run(env: str, seed: int, steps: int, root: Path, quick: bool, progress: bool,
-            overrides: dict | None = None) -> dict:
+            overrides: dict | None = None, with_pole_stats: bool = False) -> dict:
     cfg = preset("sac", "demo", env=env, seed=seed, total_agent_steps=steps,
                  **{**(QUICK if quick else {}), **(overrides or {})})
     out = root / env_dirname(env) / f"seed{seed}"
@@ -73,6 +99,8 @@ def one_run(env: str, seed: int, steps: int, root: Path, quick: bool, progress: 
         cpu0 = time.process_time()
         run = train(cfg, out_dir=out, progress=progress)
         write_json(out / "bench_cpu_time.json", {"cpu_time_s": time.process_time() - cpu0, "resumed": resumed})
+        if with_pole_stats:
+            write_json(out / "pole_stats.json", pole_stats(run.agent, env, seed + 20_000))
         log = run.log
         man = json.loads((out / "manifest.json").read_text())
         reused = False
@@ -89,7 +117,9 @@ def one_run(env: str, seed: int, steps: int, root: Path, quick: bool, progress: 
             "cpu_ms_per_agent_step": 1000.0 * side["cpu_time_s"] / agent_steps if side else None,
             "config_hash": cfg.hash(), "run_dir": str(out.relative_to(HERE.parent) if out.is_relative_to(HERE.parent)
                                                       else out),
-            "reused": reused, "run_created": man.get("created"), "run_commit": man.get("git_commit")}
+            "reused": reused, "run_created": man.get("created"), "run_commit": man.get("git_commit"),
+            "pole_stats": (json.loads((out / "pole_stats.json").read_text())
+                           if (out / "pole_stats.json").exists() else None)}
 
 
 def summarise(runs: list[dict], reps: int) -> dict:
@@ -120,9 +150,12 @@ def markdown(result: dict) -> str:
             f"`{k}={v}`" for k, v in result["protocol"]["overrides"].items()) + "\n")
     for env, block in result["envs"].items():
         parts.append(f"\n## {env} ({block['agent_steps']} agent steps, {REFERENCE.get(env, '')})\n")
-        rows = [{k: r[k] for k in ("seed", "env_steps", "final_eval_return", "last3_eval_mean", "wall_time_s",
-                                   "ms_per_agent_step", "cpu_ms_per_agent_step")} for r in block["runs"]]
-        parts.append(md_table(rows, list(rows[0]) if rows else ["seed"]))
+        rows = [{**{k: r[k] for k in ("seed", "env_steps", "final_eval_return", "last3_eval_mean", "wall_time_s",
+                                      "ms_per_agent_step", "cpu_ms_per_agent_step")},
+                 **{f"pole: {k}": v for k, v in (r.get("pole_stats") or {}).items()
+                    if k in ("upright_fraction", "mean_abs_angular_velocity", "rotations")}}
+                for r in block["runs"]]
+        parts.append(md_table(rows, list(dict.fromkeys(k for r in rows for k in r)) if rows else ["seed"]))
         s = block.get("summary")
         if s:
             parts.append("\n\n" + md_table(
@@ -150,6 +183,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="start no new run after this much wall time (finished runs are kept)")
     p.add_argument("--quick", action="store_true", help="seconds-long sanity run (seed 0, 300 steps)")
     p.add_argument("--progress", action="store_true", help="per-run progress bars")
+    p.add_argument("--pole-stats", action="store_true",
+                   help="DMC cartpole: after each new run, record what the final policy does with the pole")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field of every run (repeatable); use with --out and --json")
     args = p.parse_args(argv)
@@ -179,7 +214,8 @@ def main(argv: list[str] | None = None) -> int:
             stopped = True
             block["not_run"].append(seed)
             continue
-        r = one_run(env, seed, block["agent_steps"], root, args.quick, args.progress, overrides)
+        r = one_run(env, seed, block["agent_steps"], root, args.quick, args.progress, overrides,
+                    with_pole_stats=args.pole_stats and env.startswith("dmc:cartpole"))
         block["runs"].append(r)
         tqdm.write(f"{env} seed {seed}: final {r['final_eval_return']:.1f}, last-3 {r['last3_eval_mean']:.1f}, "
                    f"{r['wall_time_s']:.0f} s, {r['ms_per_agent_step']:.2f} ms/step"

@@ -15,8 +15,8 @@ the final evaluation is outside the interval). stable-baselines3's is ``SAC("Mlp
 ``num_timesteps > learning_starts``).
 
 Remaining differences (not settings but implementations): our twin critic is one batched
-ensemble module (one ``baddbmm`` per layer for both critics) and our optimisers use
-``foreach=True``; sb3 runs two ``nn.Sequential`` critics and torch's default optimiser loop; our
+ensemble module (one ``baddbmm`` per layer for both critics) and our optimisers use the fused
+AdamW kernel (``foreach=True`` in commits before the fused change; the JSON records which one ran); sb3 runs two ``nn.Sequential`` critics and torch's default optimiser loop; our
 log-std is tanh-squashed, sb3's clipped. Repeats alternate ours / sb3; the table reports the
 median over repeats.
 

@@ -50,8 +50,8 @@ def trainable(module: torch.nn.Module):
 
 
 def adamw(params, **kwargs) -> torch.optim.AdamW:
-    """AdamW with the fused kernel: one pass over all tensors. On CPU with small networks the
-    per-tensor loop of the default implementation costs ~3x more than the update itself."""
+    """AdamW with the fused kernel: one pass over all tensors (CPU and CUDA). With small networks
+    the default implementation's per-tensor Python loop costs more than the arithmetic."""
     return torch.optim.AdamW(params, fused=True, **kwargs)
 
 

@@ -97,6 +97,35 @@ def learning_curves(results: pd.DataFrame, metric: str = "eval_return", step: st
     return fig
 
 
+def seed_scores_plot(panels: dict[str, dict], ylabel: str, method: str = "SAC"):
+    """Every seed's score as a dot, the IQM as a line and its 95% CI shaded; one panel per env.
+
+    ``panels[env]``: ``seeds`` and ``scores`` (same length), ``iqm``, ``ci_low``, ``ci_high`` and
+    ``reps`` from ``stats.aggregate_estimates`` (an interval over seeds), optional ``title``.
+    Dots, not only an interval, because one failed seed among many is exactly what an IQM hides.
+    """
+    set_style()
+    color = method_color(method)
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False)
+    for ax, (env, p) in zip(axes[0], panels.items()):
+        if len(p["seeds"]) != len(p["scores"]):
+            raise ValueError(f"{env}: {len(p['seeds'])} seeds but {len(p['scores'])} scores")
+        ax.axhspan(p["ci_low"], p["ci_high"], color=color, alpha=0.2, lw=0, gid="ci",
+                   label="95% bootstrap CI of the IQM over seeds")
+        ax.axhline(p["iqm"], color=color, lw=1.5, gid="iqm", label="IQM over seeds")
+        ax.scatter(p["seeds"], p["scores"], color="k", s=22, zorder=3, label="one seed")
+        ax.set_title(p.get("title", env))
+        ax.set_xlabel("seed")
+        ax.set_xticks(list(p["seeds"]))
+        ax.set_ylabel(ylabel)
+        ax.legend(fontsize="x-small", loc="best")
+    reps = {int(p["reps"]) for p in panels.values()}
+    _footer(fig, f"Dots: one seed each. Line: IQM over seeds; shading: its 95% percentile bootstrap "
+                 f"CI over seeds (rliable, {', '.join(map(str, sorted(reps)))} resamples).")
+    fig.tight_layout()
+    return fig
+
+
 def interval_plot(df: pd.DataFrame, panel: str = "aggregate", label: str = "method",
                   xlabel: str = "normalised score", title: str | None = None,
                   color: str | None = None):

@@ -95,6 +95,22 @@ def test_interval_plot(tmp_path):
     assert f"{REPS} resamples" in _footer(fig)
 
 
+def test_seed_scores_plot(tmp_path):
+    panels = {"gym:Pendulum-v1": {"seeds": [0, 1, 2], "scores": [-150.0, -170.0, -900.0], "iqm": -170.0,
+                                  "ci_low": -500.0, "ci_high": -150.0, "reps": REPS}}
+    fig = plots.seed_scores_plot(panels, ylabel="final evaluation return")
+    _png(fig, tmp_path, "seeds")
+    ax = fig.axes[0]
+    dots = ax.collections[0].get_offsets()
+    assert dots[:, 0].tolist() == [0, 1, 2] and dots[:, 1].tolist() == [-150.0, -170.0, -900.0]
+    band = next(a for a in ax.patches if a.get_gid() == "ci")
+    ys = band.get_path().transformed(band.get_patch_transform()).vertices[:, 1]
+    assert (ys.min(), ys.max()) == pytest.approx((-500.0, -150.0))
+    assert ax.get_xlabel() == "seed" and f"{REPS} resamples" in _footer(fig)
+    with pytest.raises(ValueError, match="3 seeds but 2 scores"):
+        plots.seed_scores_plot({"x": {**panels["gym:Pendulum-v1"], "scores": [1.0, 2.0]}}, ylabel="y")
+
+
 def test_profile_plot(tmp_path):
     scores = {"SAC": np.array([[0.1, 0.4, 0.9]]), "ROSER": np.array([[0.5, 0.8, 1.0]])}
     prof = stats.performance_profile(scores, taus=np.linspace(0, 1, 11), reps=REPS)
