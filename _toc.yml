@@ -21,4 +21,5 @@ parts:
       - file: notebooks/07_evidence
   - caption: Back matter
     chapters:
+      - file: book/execution
       - file: book/references

@@ -82,8 +82,9 @@ def time_chapter(path: Path, mode: str, timeout: int) -> dict:
 
 def markdown(result: dict) -> str:
     rows = [{**r, "within 3 min": "PASS" if r["within_budget"] else "FAIL"} for r in result["chapters"]]
+    rows = [{**r, "commit": str(r.get("git_commit") or result["git_commit"])[:12]} for r in rows]
     cols = ["chapter", "mode", "wall_s", "cpu_s", "within 3 min", "slowest_cell_s", "slowest_cell_first_line",
-            "load_start", "load_end"]
+            "load_start", "load_end", "commit"]
     return (f"# Chapter execution times\n\n`{result['command']}`\n\ncommit `{result['git_commit']}`, "
             f"{result['hardware'].get('cpu_count')} CPUs, created {result['created']}\n\n"
             + md_table(rows, cols)
@@ -116,8 +117,17 @@ def main(argv: list[str] | None = None) -> int:
         r = rows[-1]
         tqdm.write(f"{r['chapter']:22s} wall {r['wall_s']:7.1f} s  cpu {r['cpu_s']:7.1f} s  "
                    + ("ok" if r["ok"] else f"FAILED {r['error']}"))
-    result = manifest(command=command, budget_s=BUDGET_S, chapters=rows)
     json_path = a.json or HERE / "results" / ("chapters.json" if a.mode == "book" else f"chapters_{a.mode}.json")
+    # chapters not rerun keep their previous row (with the commit that measured them)
+    previous = json.loads(json_path.read_text()) if json_path.exists() else {}
+    now = manifest()["git_commit"]
+    for r in rows:
+        r["git_commit"] = now
+    done = {r["chapter"] for r in rows}
+    kept = [{**r, "git_commit": r.get("git_commit") or previous.get("git_commit")}
+            for r in previous.get("chapters", []) if r["chapter"] not in done and r.get("mode") == a.mode]
+    rows = sorted(rows + kept, key=lambda r: r["chapter"])
+    result = manifest(command=command, budget_s=BUDGET_S, chapters=rows)
     write_json(json_path, result)
     atomic_write_text(json_path.with_suffix(".md"), markdown(result))
     print(markdown(result))
