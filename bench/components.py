@@ -276,7 +276,8 @@ def markdown(result: dict) -> str:
         parts.append("\n## Failed\n\n" + "\n".join(f"* {r['preset']} {r['scale']} {r['device']}: "
                                                    f"`{r['error'].strip().splitlines()[-1]}`" for r in errors) + "\n")
     if result.get("sampling"):
-        parts.append("\n## Replay sampling alone vs stored transitions N (obs 17, act 6, batch 256, CPU)\n\n"
+        parts.append("\n## Replay sampling alone vs stored transitions N (obs 17, act 6, batch 256, CPU; measured at "
+                     f"commit {str(result.get('sampling_commit') or result['git_commit'])[:12]})\n\n"
                      + md_table(result["sampling"], ["N", "uniform_sample_ms", "update_priorities_ms",
                                                      "write_then_prioritised_sample_ms"]) + "\n")
     r50 = result.get("roser_50k")
@@ -429,18 +430,19 @@ def main(argv: list[str] | None = None) -> int:
                    f"update {r['update_ms']:8.2f} ms  encoder {r.get('encoder_ms', 0):8.2f} ms  "
                    f"train {r.get('train_sps', float('nan')):6.1f} steps/s  peak RSS {r['peak_rss_mb']:.0f} MB"))
     rows = _merge_previous(rows, previous)
-    sampling = None
+    sampling = previous.get("sampling")  # kept, with its commit, when not rerun (--sampling-sizes with no value)
+    sampling_commit = previous.get("sampling_commit", previous.get("git_commit"))
     if a.sampling_sizes:
         sizes = [min(x, 20_000) for x in a.sampling_sizes[:1]] if a.quick else a.sampling_sizes
         res = _spawn(["--_sampling", "--sampling-sizes", *map(str, sizes)])
-        sampling = res.get("rows", [])
+        sampling, sampling_commit = res.get("rows", []), None
         if "error" in res:
             tqdm.write(f"sampling ERROR {res['error'].strip().splitlines()[-1]}")
     result = manifest(command=command, settings={
         "torch_threads": 1, "demo_dims_of": "dmc:cheetah-run", "paper_dims": "dmc:dog-run (223/38)",
         "run_learning_steps": a.run_steps, "paper_fill": a.paper_fill, "update_timing_t_frac": 0.9,
         "timing_iters": a.iters, "encoder_burst_timed": a.burst, "quick": a.quick},
-        presets=rows, sampling=sampling, total_wall_time_s=time.perf_counter() - start,
+        presets=rows, sampling=sampling, sampling_commit=sampling_commit, total_wall_time_s=time.perf_counter() - start,
         loadavg_start=load0, loadavg_end=os.getloadavg())
     if "roser_50k" in previous:
         result["roser_50k"] = previous["roser_50k"]
