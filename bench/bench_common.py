@@ -1,7 +1,9 @@
-"""Helpers shared by the bench scripts: learning-phase timing from a run's own log, Markdown tables."""
+"""Helpers shared by the bench scripts: learning-phase timing from a run's own log, Markdown tables,
+partial reruns."""
 from __future__ import annotations
 
 import math
+import time
 
 
 def train_phases(cfg, warm: int, total: int):
@@ -33,3 +35,18 @@ def md_table(rows: list[dict], columns: list[str]) -> str:
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     lines += ["| " + " | ".join(fmt(r.get(c, "")) for c in columns) + " |" for r in rows]
     return "\n".join(lines)
+
+
+def merge_rows(rows: list[dict], previous: dict, table: str, key) -> list[dict]:
+    """Stamp ``rows`` with the current commit and date, then add the rows of ``previous[table]``
+    whose ``key`` was not measured now, each keeping the commit and date it was measured at: a
+    partial rerun (``--scales demo``, ``--chapters 01_sac``) refreshes only its part of a table."""
+    from roser_lib.provenance import git_commit
+    now, today = git_commit(), time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    for r in rows:
+        r["git_commit"], r["created"] = now, today
+    done = {key(r) for r in rows}
+    kept = [{**r, "git_commit": r.get("git_commit") or previous.get("git_commit"),
+             "created": r.get("created") or previous.get("created")}
+            for r in previous.get(table, []) if key(r) not in done]
+    return rows + kept

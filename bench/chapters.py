@@ -27,7 +27,7 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from bench_common import md_table
+from bench_common import md_table, merge_rows
 from roser_lib.provenance import REPO_ROOT, atomic_write_text, manifest, write_json
 
 HERE = Path(__file__).resolve().parent
@@ -118,15 +118,8 @@ def main(argv: list[str] | None = None) -> int:
         tqdm.write(f"{r['chapter']:22s} wall {r['wall_s']:7.1f} s  cpu {r['cpu_s']:7.1f} s  "
                    + ("ok" if r["ok"] else f"FAILED {r['error']}"))
     json_path = a.json or HERE / "results" / ("chapters.json" if a.mode == "book" else f"chapters_{a.mode}.json")
-    # chapters not rerun keep their previous row (with the commit that measured them)
     previous = json.loads(json_path.read_text()) if json_path.exists() else {}
-    now = manifest()["git_commit"]
-    for r in rows:
-        r["git_commit"] = now
-    done = {r["chapter"] for r in rows}
-    kept = [{**r, "git_commit": r.get("git_commit") or previous.get("git_commit")}
-            for r in previous.get("chapters", []) if r["chapter"] not in done and r.get("mode") == a.mode]
-    rows = sorted(rows + kept, key=lambda r: r["chapter"])
+    rows = sorted(merge_rows(rows, previous, "chapters", key=lambda r: r["chapter"]), key=lambda r: r["chapter"])
     result = manifest(command=command, budget_s=BUDGET_S, chapters=rows)
     write_json(json_path, result)
     atomic_write_text(json_path.with_suffix(".md"), markdown(result))

@@ -52,7 +52,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench_common import md_table, train_phases
+from bench_common import md_table, merge_rows, train_phases
 
 HERE = Path(__file__).resolve().parent
 SCALE_DIMS = {"demo": ("dmc:cheetah-run", None, None), "paper": ("dmc:dog-run", 223, 38)}
@@ -306,25 +306,11 @@ def markdown(result: dict) -> str:
     return "".join(parts)
 
 
-def _merge_previous(rows: list[dict], previous: dict) -> list[dict]:
-    """Keep the previous JSON's rows for (preset, scale, device) not measured now, each marked with
-    the commit and date it was measured at, so ``--scales demo`` refreshes one half of the table."""
-    from roser_lib.provenance import git_commit
-    now = git_commit()
-    for r in rows:
-        r["git_commit"], r["created"] = now, time.strftime("%Y-%m-%dT%H:%M:%S%z")
-    done = {(r["preset"], r["scale"], r["device"]) for r in rows}
-    kept = [{**r, "git_commit": r.get("git_commit") or previous.get("git_commit"),
-             "created": r.get("created") or previous.get("created")}
-            for r in previous.get("presets", []) if (r["preset"], r["scale"], r["device"]) not in done]
-    return rows + kept
-
-
 def run_roser_50k(a: argparse.Namespace, command: str) -> dict:
     import torch
 
     from roser_lib.config import preset
-    from roser_lib.trainer import load_run, train
+    from roser_lib.trainer import finished_run, load_run, train
     torch.set_num_threads(1)
     steps = 500 if a.quick else 50_000
     extra = {"agent.warmup_steps": 100, "run.eval_every": 250, "run.eval_episodes": 1} if a.quick else {}
@@ -332,26 +318,19 @@ def run_roser_50k(a: argparse.Namespace, command: str) -> dict:
                  **{"run.cpu_threads": 1, **extra})
     out = HERE / "results" / ("quick" if a.quick else "") / "roser_50k"
     load0 = os.getloadavg()
-    cpu, resumed = None, (out / "checkpoint.pt").exists()
-    if (out / "manifest.json").exists() and json.loads((out / "manifest.json").read_text()).get("config_hash") == cfg.hash():
-        _, log = load_run(out)
-        reused = True
-    else:
-        cpu0 = time.process_time()
-        log = train(cfg, out_dir=out, progress=not a.quick).log
-        cpu = time.process_time() - cpu0
-        reused = False
-    man = json.loads((out / "manifest.json").read_text())
+    reused = finished_run(out, cfg)
+    log = load_run(out)[1] if reused else train(cfg, out_dir=out, progress=not a.quick).log
+    man = json.loads((out / "manifest.json").read_text())  # wall and CPU time over all segments
     ev = log[log.metric == "eval_return"].sort_values("agent_step").value.to_numpy(dtype=float)
     wall = float(man["wall_time_s"])
     return {"command": command, "env": cfg.run.env, "agent_steps": int(man["agent_steps"]),
-            "env_steps": int(man["env_steps"]), "wall_time_s": wall, "cpu_time_s": cpu,
+            "env_steps": int(man["env_steps"]), "wall_time_s": wall, "cpu_time_s": man.get("cpu_time_s"),
+            "segments": man.get("segments"),  # None: a manifest from before the trainer recorded them
             "ms_per_agent_step": 1e3 * wall / int(man["agent_steps"]), "final_eval_return": float(ev[-1]),
             "last3_eval_mean": float(ev[-3:].mean()), "eval_returns": ev.tolist(),
             "under_15_min": wall < ROSER_LIMIT_S and not a.quick, "reused": reused,
             "run_dir": str(out.relative_to(HERE.parent)),
-            "config_hash": cfg.hash(), "torch_threads": 1, "loadavg_start": load0, "loadavg_end": os.getloadavg(),
-            "note": "resumed from a checkpoint: wall time covers the last segment only" if resumed else ""}
+            "config_hash": cfg.hash(), "torch_threads": 1, "loadavg_start": load0, "loadavg_end": os.getloadavg()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -429,7 +408,7 @@ def main(argv: list[str] | None = None) -> int:
         tqdm.write(f"{s:5s} {d:4s} {n:22s} " + (f"ERROR {r['error'].strip().splitlines()[-1]}" if "error" in r else
                    f"update {r['update_ms']:8.2f} ms  encoder {r.get('encoder_ms', 0):8.2f} ms  "
                    f"train {r.get('train_sps', float('nan')):6.1f} steps/s  peak RSS {r['peak_rss_mb']:.0f} MB"))
-    rows = _merge_previous(rows, previous)
+    rows = merge_rows(rows, previous, "presets", key=lambda r: (r["preset"], r["scale"], r["device"]))
     sampling = previous.get("sampling")  # kept, with its commit, when not rerun (--sampling-sizes with no value)
     sampling_commit = previous.get("sampling_commit", previous.get("git_commit"))
     if a.sampling_sizes:

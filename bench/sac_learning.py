@@ -44,7 +44,7 @@ from roser_lib.cli import parse_sets
 from roser_lib.config import preset
 from roser_lib.provenance import atomic_write_text, manifest, write_json
 from roser_lib.stats import aggregate_estimates
-from roser_lib.trainer import load_run, train
+from roser_lib.trainer import finished_run, load_run, train
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_STEPS = {"gym:Pendulum-v1": 10_000, "dmc:cartpole-swingup": 50_000}
@@ -87,24 +87,15 @@ def one_run(env: str, seed: int, steps: int, root: Path, quick: bool, progress: 
     cfg = preset("sac", "demo", env=env, seed=seed, total_agent_steps=steps,
                  **{**(QUICK if quick else {}), **(overrides or {})})
     out = root / env_dirname(env) / f"seed{seed}"
-    if (out / "manifest.json").exists():
-        man = json.loads((out / "manifest.json").read_text())
-        if man.get("config_hash") != cfg.hash():
-            raise ValueError(f"{out} holds a finished run of a different config (hash {man.get('config_hash')} != "
-                             f"{cfg.hash()}); delete it or pass another --out")
+    reused = finished_run(out, cfg)
+    if reused:
         _, log = load_run(out)
-        reused = True
     else:
-        resumed = (out / "checkpoint.pt").exists()  # train() resumes it; its wall time then covers the rest only
-        cpu0 = time.process_time()
         run = train(cfg, out_dir=out, progress=progress)
-        write_json(out / "bench_cpu_time.json", {"cpu_time_s": time.process_time() - cpu0, "resumed": resumed})
         if with_pole_stats:
             write_json(out / "pole_stats.json", pole_stats(run.agent, env, seed + 20_000))
         log = run.log
-        man = json.loads((out / "manifest.json").read_text())
-        reused = False
-    side = json.loads((out / "bench_cpu_time.json").read_text()) if (out / "bench_cpu_time.json").exists() else {}
+    man = json.loads((out / "manifest.json").read_text())  # wall and CPU time over all segments
     evals = log[log.metric == "eval_return"].sort_values("agent_step")
     values = evals.value.to_numpy(dtype=float)
     wall = float(man["wall_time_s"])
@@ -113,8 +104,8 @@ def one_run(env: str, seed: int, steps: int, root: Path, quick: bool, progress: 
             "final_eval_return": float(values[-1]), "last3_eval_mean": float(values[-3:].mean()),
             "n_evals": int(len(values)), "eval_steps": evals.agent_step.astype(int).tolist(),
             "eval_returns": values.tolist(), "wall_time_s": wall, "ms_per_agent_step": 1000.0 * wall / agent_steps,
-            "cpu_time_s": side.get("cpu_time_s"), "resumed_from_checkpoint": side.get("resumed"),
-            "cpu_ms_per_agent_step": 1000.0 * side["cpu_time_s"] / agent_steps if side else None,
+            "cpu_time_s": man["cpu_time_s"], "segments": man["segments"],
+            "cpu_ms_per_agent_step": 1000.0 * man["cpu_time_s"] / agent_steps,
             "config_hash": cfg.hash(), "run_dir": str(out.relative_to(HERE.parent) if out.is_relative_to(HERE.parent)
                                                       else out),
             "reused": reused, "run_created": man.get("created"), "run_commit": man.get("git_commit"),

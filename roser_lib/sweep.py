@@ -17,7 +17,7 @@ from tqdm.auto import tqdm
 
 from .config import preset
 from .provenance import REPO_ROOT, atomic_write_text, manifest, write_json
-from .trainer import LOG_COLUMNS, load_run, progress_disabled, train
+from .trainer import LOG_COLUMNS, finished_run, load_run, progress_disabled, train
 
 DEFAULT_ROOT = REPO_ROOT / "data" / "runs"
 
@@ -41,12 +41,7 @@ def run_sweep(study: str, presets: list[str], envs: list[str], seeds: list[int],
     mine = list(zip(cells, cfgs))[k::n]
     for (name, env, seed), cfg in tqdm(mine, desc=f"study {study}", unit="run", disable=progress_disabled()):
         out = _cell_dir(study_dir, name, env, seed)
-        if (out / "manifest.json").exists():
-            done = json.loads((out / "manifest.json").read_text()).get("config_hash")
-            if done != cfg.hash():
-                raise ValueError(f"{out} holds a finished run of another config (hash {done}, now {cfg.hash()}): "
-                                 f"the preset {name!r} or the overrides changed since; delete the study's cells "
-                                 f"to regenerate it, or use another --study")
+        if finished_run(out, cfg):  # raises for a cell of an older config
             continue
         train(cfg, out_dir=out, progress=False)
     return collect(study, root=root, command=command, wall_time_s=time.perf_counter() - start, scale=scale,

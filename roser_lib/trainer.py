@@ -244,6 +244,19 @@ def train(config: Config, out_dir: str | Path | None = None, resume: bool = True
     return Run(cfg, frame, agent, out, wall, {"env_steps": env_steps, "discount": discount})
 
 
+def finished_run(out_dir: str | Path, cfg: Config) -> bool:
+    """True when ``out_dir`` holds a finished run of ``cfg``; a finished run of another config is an
+    error (reusing it would mix old and new results), an unfinished or absent one is False."""
+    path = Path(out_dir) / "manifest.json"
+    if not path.exists():
+        return False
+    done = json.loads(path.read_text()).get("config_hash")
+    if done != cfg.hash():
+        raise ValueError(f"{out_dir} holds a finished run of another config (hash {done}, now {cfg.hash()}); "
+                         f"delete it to regenerate it, or write elsewhere")
+    return True
+
+
 def load_run(out_dir: str | Path) -> tuple[Config, pd.DataFrame]:
     """Read a finished run's config and log back (with a clear error for a foreign folder)."""
     out = Path(out_dir)
