@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from roser_lib.config import PRESETS, preset
-from roser_lib.trainer import LOG_COLUMNS, load_run, train
+from roser_lib.trainer import LOG_COLUMNS, finished_run, load_run, train
 
 TIMING = {"steps_per_second", "cpu_seconds"}
 
@@ -82,3 +82,12 @@ def test_corrupt_checkpoint_gets_a_clear_error(tmp_path):
     (tmp_path / "checkpoint.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="not a readable roser_lib checkpoint"):
         train(preset("sac", "smoke", env="gym:Pendulum-v1"), out_dir=tmp_path, progress=False)
+
+
+def test_finished_run_reuses_only_the_same_config(tmp_path):
+    cfg = preset("sac", "smoke", env="gym:Pendulum-v1", total_agent_steps=150)
+    assert not finished_run(tmp_path / "run", cfg)  # nothing there yet
+    train(cfg, out_dir=tmp_path / "run", progress=False)
+    assert finished_run(tmp_path / "run", cfg)
+    with pytest.raises(ValueError, match="finished run of another config"):
+        finished_run(tmp_path / "run", preset("sac", "smoke", env="gym:Pendulum-v1", total_agent_steps=160))
