@@ -8,7 +8,9 @@ package unchanged.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
 
 
 @dataclass(frozen=True)
@@ -37,3 +39,24 @@ class CheckResult:
 
 def result(exercise: str, passed: bool, message: str) -> CheckResult:
     return CheckResult(exercise, bool(passed), message)
+
+
+@dataclass(frozen=True)
+class Assignment:
+    """An ablation assignment: what to change, what to predict, how to run it and how to check it.
+
+    ``run(mode, out_dir)`` trains the assignment's arms at the scale of run mode ``mode``
+    (``smoke``/``book``/``full``) into the scratch folder ``out_dir`` (under ``runs/``, never
+    ``data/``) and returns a dict the ``check`` accepts. ``bench/exercises.py`` times ``run`` per mode,
+    so the CPU minutes the book states are measured, not guessed.
+    """
+
+    label: str            # the exercise's MyST label, e.g. "ex-sac-entropy-sign"
+    chapter: str          # e.g. "01_sac"
+    teaches: str          # one line
+    change: str           # the one-field config change or small code change, in words
+    predict: str          # the outcome to predict before running
+    run: Callable[[str, Path], dict[str, Any]]
+    check: Callable[..., CheckResult]
+    wrong_answers: tuple[str, ...] = field(default_factory=tuple)  # common wrong answers (instructor guide)
+    rubric: tuple[str, ...] = field(default_factory=tuple)         # grading rubric lines
