@@ -24,6 +24,9 @@ import dataclasses
 import difflib
 import hashlib
 import json
+import math
+import re
+import typing
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
@@ -41,79 +44,100 @@ DEVICES = ("auto", "cpu", "cuda")
 DEFAULT_PRIORITY_ALPHA = {"uniform": 0.0, "per": 0.6, "lap": 0.4, "laber": 0.0, "relo": 0.4}
 
 
+def _f(default: Any, help: str, valid: str | tuple | None = None, *, hashed: bool = True):
+    """A config field with its one-line meaning and its valid values (checked by :func:`validate`).
+
+    ``valid`` is an interval in the usual notation (``"(0, 1]"``, ``"[1, inf)"``) or a tuple of
+    choices; ``None`` passes a field only when its annotation allows None. ``hashed=False`` marks
+    a field that cannot change a run's results (added after runs existed), so it is left out of
+    :meth:`Config.hash` and of the finished-run comparison.
+    """
+    return field(default=default, metadata={"help": help, "valid": valid, "hashed": hashed})
+
+
 @dataclass
 class RunConfig:
     """What to run and for how long. All step counts are agent steps (policy decisions)."""
 
-    exp_name: str = "sac"
-    env: str = "dmc:cartpole-swingup"
-    seed: int = 0
-    total_agent_steps: int = 500_000
-    action_repeat: int | None = None  # None: the suite's default (DMC 2, Gym 1)
-    eval_every: int = 10_000
-    eval_episodes: int = 10
-    log_every: int = 1_000
-    checkpoint_every: int = 50_000  # a checkpoint is written at the first episode end past this
-    device: str = "auto"
-    cpu_threads: int = 1  # torch threads on CPU; small RL networks run fastest single-threaded (0: torch default)
+    exp_name: str = _f("sac", "name of the variant, written to every log row (the preset's name)")
+    env: str = _f("dmc:cartpole-swingup", "environment name, <suite>:<id> (python -m roser_lib envs)")
+    seed: int = _f(0, "seed of the run (networks, replay, env resets; evaluation uses seed + 10000)", "[0, inf)")
+    total_agent_steps: int = _f(500_000, "length of the run in agent steps", "[1, inf)")
+    action_repeat: int | None = _f(None, "env frames per agent step; None: the suite's default (DMC 2, Gym 1)",
+                                   "[1, inf)")
+    eval_every: int = _f(10_000, "agent steps between deterministic evaluations", "[1, inf)")
+    eval_episodes: int = _f(10, "episodes per evaluation", "[1, inf)")
+    log_every: int = _f(1_000, "agent steps between log rows (appended to log.csv at once)", "[1, inf)")
+    checkpoint_every: int = _f(50_000, "agent steps between checkpoints (written at the next episode end)",
+                               "[1, inf)")
+    checkpoint_minutes: float = _f(30.0, "also checkpoint at the first episode end after this many minutes "
+                                   "(0: off)", "[0, inf)", hashed=False)
+    device: str = _f("auto", "torch device; auto: cuda when available", DEVICES)
+    cpu_threads: int = _f(1, "torch threads on CPU; small RL networks run fastest single-threaded "
+                          "(0: torch default)", "[0, inf)")
+    tensorboard: bool = _f(False, "also log every log.csv metric to <out>/tensorboard (pip install tensorboard)",
+                           hashed=False)
 
 
 @dataclass
 class AgentConfig:
     """The base algorithm (paper table "Backbone")."""
 
-    algo: str = "sac"
-    discount: float | None = None  # None: TD-MPC2 heuristic from the episode length
-    actor_lr: float = 1e-4
-    critic_lr: float = 1e-4
-    temperature_lr: float = 1e-4
-    weight_decay: float = 1e-2
-    adam_betas: tuple[float, float] = (0.9, 0.999)
-    tau: float = 5e-3
-    initial_temperature: float = 0.01
-    target_entropy_per_action_dim: float = -0.5  # H* = -|A|/2 (the paper prints |A|/2)
-    batch_size: int = 256
-    replay_ratio: int = 2  # gradient updates per agent step
-    warmup_steps: int = 5_000  # random-action agent steps before learning starts
-    buffer_size: int = 1_000_000
-    ddpg_exploration_std: float = 0.1
+    algo: str = _f("sac", "base algorithm", ALGOS)
+    discount: float | None = _f(None, "discount γ; None: TD-MPC2 heuristic from the episode length", "(0, 1)")
+    actor_lr: float = _f(1e-4, "actor learning rate (AdamW)", "(0, inf)")
+    critic_lr: float = _f(1e-4, "critic learning rate (AdamW)", "(0, inf)")
+    temperature_lr: float = _f(1e-4, "learning rate of log α (SAC temperature)", "(0, inf)")
+    weight_decay: float = _f(1e-2, "AdamW weight decay of actor and critic", "[0, inf)")
+    adam_betas: tuple[float, float] = _f((0.9, 0.999), "AdamW (β1, β2), each in [0, 1)", "[0, 1)")
+    tau: float = _f(5e-3, "Polyak rate of the target networks: θ̄ ← (1 - τ) θ̄ + τ θ", "(0, 1]")
+    initial_temperature: float = _f(0.01, "SAC's initial temperature α0", "(0, inf)")
+    target_entropy_per_action_dim: float = _f(-0.5, "target entropy per action dimension: H* = value * |A| "
+                                              "(the paper prints |A|/2)")
+    batch_size: int = _f(256, "RL batch size", "[1, inf)")
+    replay_ratio: int = _f(2, "gradient updates per agent step", "[1, inf)")
+    warmup_steps: int = _f(5_000, "uniform random-action agent steps before learning starts", "[0, inf)")
+    buffer_size: int = _f(1_000_000, "replay capacity in transitions (at least the batch sizes)", "[1, inf)")
+    ddpg_exploration_std: float = _f(0.1, "std of DDPG's Gaussian exploration noise", "[0, inf)")
 
 
 @dataclass
 class NetConfig:
     """Actor/critic networks. ``backbone='simba'`` plus ``rsnorm`` is the OS component."""
 
-    backbone: str = "mlp"
-    rsnorm: bool = False
-    critic_hidden: int = 512
-    critic_blocks: int = 2  # residual blocks when backbone is simba
-    actor_hidden: int = 128
-    actor_blocks: int = 1
+    backbone: str = _f("mlp", "actor/critic trunk: mlp (paper backbone) or simba (OS)", BACKBONES)
+    rsnorm: bool = _f(False, "running-statistics observation normalisation (part of OS)")
+    critic_hidden: int = _f(512, "critic hidden width", "[1, inf)")
+    critic_blocks: int = _f(2, "critic residual blocks (simba only)", "[1, inf)")
+    actor_hidden: int = _f(128, "actor hidden width", "[1, inf)")
+    actor_blocks: int = _f(1, "actor residual blocks (simba only)", "[1, inf)")
 
 
 @dataclass
 class RepConfig:
     """MR.Q-style model-based representation (R) and the R-star bypass (paper table "R")."""
 
-    kind: str = "none"
-    bypass: bool = False  # R-star: actor [zs, s], critic [zsa, s, a]
-    bypass_zs_in_critic: bool = False
-    zs_dim: int = 512
-    za_dim: int = 256  # MR.Q's value; the paper's table prints 512 (swapped with zsa)
-    zsa_dim: int = 512  # MR.Q's value; the paper's table prints 256
-    hidden: int = 512
-    blocks: int = 1
-    horizon: int = 5
-    update_every: int = 250  # agent steps between hard target copies + encoder bursts
-    replay_ratio: float = 1.0  # encoder updates per agent step: a burst is update_every * replay_ratio updates
-    lr: float = 1e-4
-    weight_decay: float = 1e-4
-    batch_size: int = 256
-    dynamics_weight: float = 1.0
-    reward_weight: float = 0.1
-    terminal_weight: float = 0.1
-    reward_bins: int = 65
-    reward_range: float = 10.0  # bins at symexp(linspace(-range, range, bins))
+    kind: str = _f("none", "representation: none or mrq (R)", REPRESENTATIONS)
+    bypass: bool = _f(False, "R-star: actor sees [zs, s], critic [zsa, s, a]")
+    bypass_zs_in_critic: bool = _f(False, "R-star variant: critic also sees zs")
+    zs_dim: int = _f(512, "state embedding width", "[1, inf)")
+    za_dim: int = _f(256, "action embedding width (MR.Q's value; the paper's table prints 512)", "[1, inf)")
+    zsa_dim: int = _f(512, "state-action embedding width (MR.Q's value; the paper's table prints 256)",
+                      "[1, inf)")
+    hidden: int = _f(512, "encoder hidden width", "[1, inf)")
+    blocks: int = _f(1, "encoder residual blocks (with OS)", "[1, inf)")
+    horizon: int = _f(5, "encoder unroll horizon H (agent steps)", "[1, inf)")
+    update_every: int = _f(250, "agent steps between hard target copies + encoder bursts", "[1, inf)")
+    replay_ratio: float = _f(1.0, "encoder updates per agent step: a burst is update_every * replay_ratio "
+                             "updates", "(0, inf)")
+    lr: float = _f(1e-4, "encoder learning rate (AdamW)", "(0, inf)")
+    weight_decay: float = _f(1e-4, "encoder AdamW weight decay", "[0, inf)")
+    batch_size: int = _f(256, "encoder batch size (windows)", "[1, inf)")
+    dynamics_weight: float = _f(1.0, "weight of the latent dynamics loss", "[0, inf)")
+    reward_weight: float = _f(0.1, "weight of the two-hot reward loss", "[0, inf)")
+    terminal_weight: float = _f(0.1, "weight of the terminal loss", "[0, inf)")
+    reward_bins: int = _f(65, "two-hot reward bins", "[2, inf)")
+    reward_range: float = _f(10.0, "bins at symexp(linspace(-range, range, bins))", "(0, inf)")
 
     @property
     def burst_updates(self) -> int:
@@ -125,17 +149,21 @@ class RepConfig:
 class ReplayConfig:
     """Experience replay (ER) and the U2P schedule (paper table "ER")."""
 
-    rule: str = "uniform"
-    alpha_schedule: str = "constant"
-    alpha: float | None = None  # None: the rule's default exponent
-    u2p_start_frac: float = 0.2
-    u2p_end_frac: float = 0.8
-    is_weights: bool | None = None  # None: PER uses them, the others do not
-    per_beta0: float = 0.4
-    per_eps: float = 1e-6
-    relo_eps: float = 0.01
-    laber_factor: int = 4
-    critic_loss: str = "auto"  # auto: Huber while alpha > 0 (or LAP), MSE otherwise
+    rule: str = _f("uniform", "sampling rule; per/lap/relo store priorities", REPLAY_RULES)
+    alpha_schedule: str = _f("constant", "priority exponent schedule: constant or u2p (uniform to "
+                             "prioritised)", ALPHA_SCHEDULES)
+    alpha: float | None = _f(None, "priority exponent α (the final one under u2p); None: the rule's "
+                             "default (per 0.6, lap/relo 0.4)", "[0, inf)")
+    u2p_start_frac: float = _f(0.2, "U2P: fraction of the learning phase where α starts to rise", "[0, 1]")
+    u2p_end_frac: float = _f(0.8, "U2P: fraction of the learning phase where α reaches its final value",
+                             "[0, 1]")
+    is_weights: bool | None = _f(None, "importance-sampling weights; None: PER uses them, the others do not")
+    per_beta0: float = _f(0.4, "PER: initial IS exponent β, annealed to 1", "[0, 1]")
+    per_eps: float = _f(1e-6, "PER: priority offset |δ| + eps", "(0, inf)")
+    relo_eps: float = _f(0.01, "ReLo: priority offset max(L_on - L_ho, 0) + eps", "(0, inf)")
+    laber_factor: int = _f(4, "LaBER: large batch = factor * batch_size", "[1, inf)")
+    critic_loss: str = _f("auto", "critic loss; auto: Huber while α > 0 (or LAP), MSE otherwise",
+                          CRITIC_LOSSES)
 
 
 @dataclass
@@ -168,8 +196,13 @@ class Config:
         return json.dumps(self.to_dict(), indent=2, sort_keys=True)
 
     def hash(self) -> str:
-        """Short content hash of the resolved config (recorded in every manifest)."""
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
+        """Short content hash of the resolved config (recorded in every manifest). Fields marked
+        ``hashed=False`` (checkpoint timing, TensorBoard) cannot change results and are left out."""
+        d = self.to_dict()
+        for key in UNHASHED:
+            sec, name = key.split(".")
+            d[sec].pop(name)
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
     def __str__(self) -> str:
         rows = flatten(self)
@@ -178,21 +211,89 @@ class Config:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "Config":
-        parts = {}
-        for f in fields(cls):
-            sub_cls = f.default_factory  # type: ignore[misc]
-            known = {g.name for g in fields(sub_cls)}
-            given = d.get(f.name, {})
-            unknown = set(given) - known
-            if unknown:
-                raise ValueError(f"unknown config fields {sorted(unknown)} in section {f.name!r}; valid: {sorted(known)}")
-            vals = dict(given)
-            if "adam_betas" in vals:
-                vals["adam_betas"] = tuple(vals["adam_betas"])
-            parts[f.name] = sub_cls(**vals)
-        cfg = cls(**parts)
-        validate(cfg)
-        return cfg
+        """Rebuild a config from :meth:`to_dict` output (e.g. a run's ``config.json``): unknown
+        fields, wrong types and out-of-range values are errors; missing fields get defaults."""
+        if not isinstance(d, dict):
+            raise ValueError(f"a config must be a JSON object of sections, got {type(d).__name__}")
+        sections = {f.name: f for f in fields(cls)}
+        unknown = set(d) - set(sections)
+        if unknown:
+            raise ValueError(f"unknown config sections {sorted(unknown)}; valid: {list(sections)}")
+        overrides = {}
+        for name, given in d.items():
+            if not isinstance(given, dict):
+                raise ValueError(f"config section {name!r} must be an object, got {given!r}")
+            known = {g.name for g in fields(sections[name].default_factory)}  # type: ignore[misc]
+            bad = set(given) - known
+            if bad:
+                raise ValueError(f"unknown config fields {sorted(bad)} in section {name!r}; valid: {sorted(known)}")
+            overrides.update({f"{name}.{k}": v for k, v in given.items()})
+        return with_overrides(cls(), overrides)
+
+
+# ------------------------------------------------------------------------- field table, checks
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """One config field: its dotted name, annotation, default, one-line meaning and valid values."""
+
+    key: str
+    type: Any
+    default: Any
+    help: str
+    valid: str | tuple | None
+    hashed: bool
+
+    @property
+    def allows_none(self) -> bool:
+        return type(None) in typing.get_args(self.type)
+
+    @property
+    def base(self) -> Any:
+        """The annotation without ``| None`` (``int``, ``float``, ``str``, ``bool``, ``tuple[...]``)."""
+        args = [a for a in typing.get_args(self.type) if a is not type(None)]
+        return args[0] if self.allows_none else self.type
+
+    @property
+    def type_name(self) -> str:
+        base = self.base
+        name = "tuple[float, float]" if typing.get_origin(base) is tuple else base.__name__
+        return name + (" | None" if self.allows_none else "")
+
+    @property
+    def valid_text(self) -> str:
+        if isinstance(self.valid, tuple):
+            text = "one of " + ", ".join(self.valid)
+        else:
+            text = self.valid or ""
+        if self.allows_none:
+            text = f"{text} or None" if text else "None allowed"
+        return text
+
+
+def _field_specs() -> dict[str, FieldSpec]:
+    specs = {}
+    for sec in fields(Config):
+        sub = sec.default_factory  # type: ignore[misc]
+        hints = typing.get_type_hints(sub)
+        for f in fields(sub):
+            specs[f"{sec.name}.{f.name}"] = FieldSpec(
+                f"{sec.name}.{f.name}", hints[f.name], f.default, f.metadata.get("help", ""),
+                f.metadata.get("valid"), f.metadata.get("hashed", True))
+    return specs
+
+
+FIELDS: dict[str, FieldSpec] = _field_specs()
+UNHASHED = tuple(k for k, s in FIELDS.items() if not s.hashed)
+_INTERVAL = re.compile(r"^([\[(])\s*(-?inf|[-+0-9.e]+)\s*,\s*(-?inf|[-+0-9.e]+)\s*([\])])$")
+
+
+def field_help() -> str:
+    """Every field as ``section.field  type  default  valid  meaning`` (the ``--set`` help)."""
+    rows = [(s.key, s.type_name, repr(s.default), s.valid_text, s.help) for s in FIELDS.values()]
+    widths = [max(len(r[i]) for r in rows) for i in range(3)]
+    return "\n".join(f"  {k:<{widths[0]}}  {t:<{widths[1]}}  {d:<{widths[2]}}  {h}" + (f" (valid: {v})" if v else "")
+                     for k, t, d, v, h in rows)
 
 
 def flatten(cfg: Config) -> dict[str, Any]:
@@ -211,20 +312,58 @@ def diff(a: Config, b: Config) -> dict[str, tuple[Any, Any]]:
     return {k: (fa[k], fb[k]) for k in fa if fa[k] != fb[k]}
 
 
-def _check_choice(name: str, value: Any, choices: tuple) -> None:
-    if value not in choices:
-        raise ValueError(f"{name}={value!r} is not valid; choose one of {', '.join(map(repr, choices))}")
+def _is_real(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _type_error(spec: FieldSpec, value: Any) -> str | None:
+    """Why ``value`` does not fit ``spec``'s annotation (None when it fits)."""
+    if value is None:
+        return None if spec.allows_none else f"{spec.key}=None: expected {spec.type_name}"
+    base = spec.base
+    if typing.get_origin(base) is tuple:
+        ok = isinstance(value, tuple) and len(value) == 2 and all(_is_real(v) for v in value)
+    elif base is bool:
+        ok = isinstance(value, bool)
+    elif base is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif base is float:
+        ok = _is_real(value)
+    else:
+        ok = isinstance(value, base)
+    return None if ok else f"{spec.key}={value!r}: expected {spec.type_name}, got {type(value).__name__}"
+
+
+def _range_error(spec: FieldSpec, value: Any) -> str | None:
+    """Why ``value`` is outside ``spec.valid`` (None when inside, or when the field has no range)."""
+    if value is None:
+        return None
+    if isinstance(spec.valid, tuple):
+        if value not in spec.valid:
+            return f"{spec.key}={value!r} is not valid; choose one of {', '.join(map(repr, spec.valid))}"
+        return None
+    values = value if isinstance(value, tuple) else (value,)
+    if any(isinstance(v, float) and not math.isfinite(v) for v in values) and spec.valid is None:
+        return f"{spec.key}={value!r} must be finite"
+    if spec.valid is None or not _is_real(values[0]):
+        return None
+    lo_b, lo, hi, hi_b = _INTERVAL.match(spec.valid).groups()  # type: ignore[union-attr]
+    lo, hi = float(lo), float(hi)
+    for v in values:
+        ok = (lo <= v if lo_b == "[" else lo < v) and (v <= hi if hi_b == "]" else v < hi)
+        if not ok:  # also catches NaN, which fails every comparison
+            return f"{spec.key}={value!r} is out of range: valid {spec.valid_text}"
+    return None
 
 
 def validate(cfg: Config) -> Config:
-    """Raise a ValueError naming the conflict for combinations that make no sense."""
-    _check_choice("agent.algo", cfg.agent.algo, ALGOS)
-    _check_choice("net.backbone", cfg.net.backbone, BACKBONES)
-    _check_choice("rep.kind", cfg.rep.kind, REPRESENTATIONS)
-    _check_choice("replay.rule", cfg.replay.rule, REPLAY_RULES)
-    _check_choice("replay.alpha_schedule", cfg.replay.alpha_schedule, ALPHA_SCHEDULES)
-    _check_choice("replay.critic_loss", cfg.replay.critic_loss, CRITIC_LOSSES)
-    _check_choice("run.device", cfg.run.device, DEVICES)
+    """Check every field's type and range (:data:`FIELDS`) and the cross-field rules; raise a
+    ValueError naming the field, the value and what is valid. :func:`train` calls it first."""
+    for key, value in flatten(cfg).items():
+        spec = FIELDS[key]
+        err = _type_error(spec, value) or _range_error(spec, value)
+        if err:
+            raise ValueError(err)
     if cfg.rep.bypass and cfg.rep.kind == "none":
         raise ValueError("rep.bypass=True (R-star) needs a representation to bypass: set rep.kind='mrq'")
     if cfg.rep.bypass_zs_in_critic and not cfg.rep.bypass:
@@ -238,20 +377,18 @@ def validate(cfg: Config) -> Config:
         raise ValueError(f"replay.alpha is set but replay.rule={cfg.replay.rule!r} has no priority exponent")
     if cfg.replay.is_weights and not cfg.prioritised:
         raise ValueError(f"replay.is_weights=True needs prioritised sampling; replay.rule={cfg.replay.rule!r}")
-    if not 0 <= cfg.replay.u2p_start_frac < cfg.replay.u2p_end_frac <= 1:
+    if not cfg.replay.u2p_start_frac < cfg.replay.u2p_end_frac:
         raise ValueError(
             f"need 0 <= replay.u2p_start_frac < replay.u2p_end_frac <= 1, got "
             f"{cfg.replay.u2p_start_frac} and {cfg.replay.u2p_end_frac}"
         )
-    for name in ("run.total_agent_steps", "agent.batch_size", "agent.replay_ratio", "agent.buffer_size",
-                 "rep.horizon", "rep.update_every", "run.eval_every", "run.eval_episodes", "run.log_every"):
-        sec, key = name.split(".")
-        if getattr(getattr(cfg, sec), key) <= 0:
-            raise ValueError(f"{name} must be positive, got {getattr(getattr(cfg, sec), key)}")
-    if cfg.rep.replay_ratio <= 0:
-        raise ValueError(f"rep.replay_ratio must be positive, got {cfg.rep.replay_ratio}")
-    if cfg.agent.warmup_steps < 0:
-        raise ValueError(f"agent.warmup_steps must be >= 0, got {cfg.agent.warmup_steps}")
+    batches = {"agent.batch_size": cfg.agent.batch_size}
+    if cfg.rep.kind != "none":
+        batches["rep.batch_size"] = cfg.rep.batch_size
+    for name, size in batches.items():
+        if cfg.agent.buffer_size < size:
+            raise ValueError(f"agent.buffer_size={cfg.agent.buffer_size} is smaller than {name}={size}: "
+                             "a batch could never be drawn from it")
     return cfg
 
 
@@ -278,16 +415,34 @@ PRESETS: dict[str, dict[str, Any]] = {
     "sac+rstar": {**_RSTAR},
     "sac+er(u2p)": {**_ER_U2P},
     "sac+os+er": {**_OS, **_ER_P},
-    # the replay comparison, all on SAC+OS+R-star (paper appendix "Analysis of ER")
-    "sac+os+rstar+uniform": {**_OS, **_RSTAR, "replay.rule": "uniform"},
+    # the replay comparison, all on SAC+OS+R-star (paper appendix "Analysis of ER"); its uniform and
+    # relo members are sac+os+rstar and roser(p) (see PRESET_ALIASES)
     "sac+os+rstar+per": {**_OS, **_RSTAR, "replay.rule": "per"},
     "sac+os+rstar+lap": {**_OS, **_RSTAR, "replay.rule": "lap"},
     "sac+os+rstar+laber": {**_OS, **_RSTAR, "replay.rule": "laber"},
-    "sac+os+rstar+relo": {**_OS, **_RSTAR, "replay.rule": "relo"},
     "ddpg": {**_DDPG},
     "ddpg+naive-stack": {**_DDPG, **_OS, **_R, **_ER_P},
     "ddpg+roser": {**_DDPG, **_OS, **_RSTAR, **_ER_U2P},
 }
+
+# Presets that are the same config as another preset under a second name (the paper names them
+# in two tables). Resolved by :func:`preset`, so a sweep trains each config once.
+PRESET_ALIASES: dict[str, str] = {
+    "sac+os+rstar+uniform": "sac+os+rstar",
+    "sac+os+rstar+relo": "roser(p)",
+}
+
+
+def canonical_preset(name: str) -> str:
+    """The preset a name stands for: itself, or the preset an alias (:data:`PRESET_ALIASES`) names."""
+    name = PRESET_ALIASES.get(name, name)
+    if name not in PRESETS:
+        choices = list(PRESETS) + list(PRESET_ALIASES)
+        close = difflib.get_close_matches(name, choices, n=3)
+        hint = f" Did you mean {', '.join(close)}?" if close else ""
+        raise ValueError(f"unknown preset {name!r}.{hint} Valid presets: {', '.join(choices)}")
+    return name
+
 
 # What each scale changes relative to the paper's tables: sizes and budgets only, never methods.
 SCALE_OVERRIDES: dict[str, dict[str, Any]] = {
@@ -316,72 +471,112 @@ SCALE_OVERRIDES: dict[str, dict[str, Any]] = {
 
 def _leaf_index() -> dict[str, list[str]]:
     idx: dict[str, list[str]] = {}
-    for key in flatten(Config()):
+    for key in FIELDS:
         idx.setdefault(key.split(".")[1], []).append(key)
     return idx
 
 
 def resolve_key(key: str) -> str:
     """Map ``'batch_size'``-style or ``'agent.batch_size'``-style names to the dotted field name."""
-    dotted = flatten(Config())
-    if key in dotted:
+    if key in FIELDS:
         return key
     leaves = _leaf_index()
     if key in leaves:
         if len(leaves[key]) > 1:
             raise ValueError(f"config field {key!r} is ambiguous; name one of {', '.join(leaves[key])}")
         return leaves[key][0]
-    close = difflib.get_close_matches(key, list(dotted) + list(leaves), n=3)
+    close = difflib.get_close_matches(key, list(FIELDS) + list(leaves), n=3)
     hint = f" Did you mean {', '.join(close)}?" if close else ""
     raise ValueError(f"unknown config field {key!r}.{hint} Run `python -m roser_lib presets --fields` for all fields.")
 
 
-def _coerce(key: str, value: Any, current: Any) -> Any:
-    """Parse a CLI string into the type of the field it sets."""
-    if not isinstance(value, str) or isinstance(current, str):
-        return value
-    low = value.strip().lower()
-    if low in ("none", "null"):
-        return None
-    if isinstance(current, bool) or low in ("true", "false"):
-        if low not in ("true", "false", "1", "0"):
-            raise ValueError(f"{key}={value!r}: expected true or false")
-        return low in ("true", "1")
-    if isinstance(current, tuple):
-        return tuple(float(v) for v in value.strip("()").split(","))
-    try:
-        number = float(value)
-    except ValueError:
-        return value  # a string-valued field that currently holds None
-    return int(number) if isinstance(current, int) and number.is_integer() else number
+_TRUE, _FALSE = ("true", "1", "yes", "on"), ("false", "0", "no", "off")
+
+
+def coerce(key: str, value: Any) -> Any:
+    """Convert ``value`` (a CLI string, a JSON value, a Python value) to field ``key``'s type.
+
+    Strings are parsed ("1e5" into an int field is 100000, "none" is None where allowed); an
+    integral float into an int field becomes an int, an int into a float field a float, a list
+    into a tuple field a tuple. Anything that does not fit raises a ValueError naming the field,
+    the value and the expected type (``agent.batch_size='abc': expected int``).
+    """
+    spec = FIELDS[resolve_key(key)]
+    base, what = spec.base, f"{spec.key}={value!r}: expected {spec.type_name}"
+    if isinstance(value, str) and base is not str:
+        low = value.strip().lower()
+        if low in ("none", "null"):
+            if not spec.allows_none:
+                raise ValueError(what)
+            return None
+        if base is bool:
+            if low not in _TRUE + _FALSE:
+                raise ValueError(f"{what} (true or false)")
+            return low in _TRUE
+        if typing.get_origin(base) is tuple:
+            parts = [p for p in value.strip().strip("()[]").split(",") if p.strip()]
+            try:
+                value = tuple(float(p) for p in parts)
+            except ValueError:
+                raise ValueError(f"{what} such as 0.9,0.999") from None
+        else:
+            try:
+                value = float(value)
+            except ValueError:
+                raise ValueError(what) from None
+    if base is int and isinstance(value, float):
+        if not value.is_integer():
+            raise ValueError(f"{what}, got the non-integer {value!r}")
+        return int(value)
+    if base is float and _is_real(value):
+        return float(value)
+    if typing.get_origin(base) is tuple and isinstance(value, (list, tuple)):
+        return tuple(float(v) if _is_real(v) else v for v in value)
+    return value
 
 
 def with_overrides(cfg: Config, overrides: dict[str, Any]) -> Config:
-    """Return a copy of ``cfg`` with ``{'section.field' or 'field': value}`` applied and validated."""
-    sections = {f.name: getattr(cfg, f.name) for f in fields(cfg)}
-    current = flatten(cfg)
+    """Return a copy of ``cfg`` with ``{'section.field' or 'field': value}`` applied and validated.
+
+    Every value is converted by :func:`coerce`; naming one field twice (``seed`` and ``run.seed``)
+    with different values is an error rather than a silent choice.
+    """
+    resolved: dict[str, tuple[str, Any]] = {}
     for raw_key, value in overrides.items():
         key = resolve_key(raw_key)
+        value = coerce(key, value)
+        if key in resolved and resolved[key][1] != value:
+            first, before = resolved[key]
+            raise ValueError(f"{key} is given twice: {first}={before!r} and {raw_key}={value!r}")
+        resolved[key] = (raw_key, value)
+    sections = {f.name: getattr(cfg, f.name) for f in fields(cfg)}
+    by_section: dict[str, dict[str, Any]] = {}
+    for key, (_, value) in resolved.items():
         sec, name = key.split(".")
-        sections[sec] = replace(sections[sec], **{name: _coerce(key, value, current[key])})
+        by_section.setdefault(sec, {})[name] = value
+    for sec, values in by_section.items():
+        sections[sec] = replace(sections[sec], **values)
     return validate(Config(**sections))
 
 
 def preset(name: str, scale: str = "demo", env: str | None = None, seed: int | None = None, **overrides: Any) -> Config:
-    """The config of the paper's variant ``name`` at ``scale``.
+    """The config of the paper's variant ``name`` (or an alias of it) at ``scale``.
+
+    ``env`` and ``seed`` are the same as the overrides ``run.env`` and ``run.seed``; giving one
+    field two different values is an error.
 
     >>> cfg = preset("roser", "smoke", env="gym:Pendulum-v1", seed=1, total_agent_steps=500)
     """
-    if name not in PRESETS:
-        close = difflib.get_close_matches(name, PRESETS, n=3)
-        hint = f" Did you mean {', '.join(close)}?" if close else ""
-        raise ValueError(f"unknown preset {name!r}.{hint} Valid presets: {', '.join(PRESETS)}")
+    name = canonical_preset(name)
     if scale not in SCALES:
         raise ValueError(f"unknown scale {scale!r}; valid choices: {', '.join(SCALES)}")
-    base = {**SCALE_OVERRIDES[scale], **PRESETS[name], "run.exp_name": name}
-    if env is not None:
-        base["run.env"] = env
-    if seed is not None:
-        base["run.seed"] = seed
-    base.update(overrides)
-    return with_overrides(Config(), base)
+    base = with_overrides(Config(), {**SCALE_OVERRIDES[scale], **PRESETS[name], "run.exp_name": name})
+    given = dict(overrides)
+    for key, value in (("run.env", env), ("run.seed", seed)):
+        if value is None:
+            continue
+        for raw, other in overrides.items():
+            if resolve_key(raw) == key and coerce(key, other) != coerce(key, value):
+                raise ValueError(f"{key} is given twice: {key.split('.')[1]}={value!r} and {raw}={other!r}")
+        given[key] = value
+    return with_overrides(base, given)

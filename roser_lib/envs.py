@@ -113,6 +113,26 @@ def _to_float32(obs):
     return np.asarray(obs, dtype=np.float32)
 
 
+def _flat_box(parts, dim):
+    """One float32 Box over the flattened ``parts`` that keeps their bounds (infinite where a part
+    is not a Box, or its bound does not fit float32)."""
+    lows, highs = [], []
+    for part in parts:
+        size = int(np.prod(part.shape, dtype=np.int64))
+        if isinstance(part, spaces.Box):
+            lows.append(np.asarray(part.low, dtype=np.float64).reshape(-1))
+            highs.append(np.asarray(part.high, dtype=np.float64).reshape(-1))
+        else:
+            lows.append(np.full(size, -np.inf))
+            highs.append(np.full(size, np.inf))
+    low, high = np.concatenate(lows), np.concatenate(highs)
+    big = np.finfo(np.float32).max
+    low = np.where(np.abs(low) > big, -np.inf, low).astype(np.float32)
+    high = np.where(np.abs(high) > big, np.inf, high).astype(np.float32)
+    assert low.shape == (dim,), (low.shape, dim)
+    return spaces.Box(low, high, (dim,), np.float32)
+
+
 # ----------------------------------------------------------------------------- dm_control
 class DMCEnv(gym.Env):
     """Minimal dm_control -> Gymnasium adapter: native actions, one frame a step, truncation."""
@@ -169,10 +189,17 @@ def _no_gl_contexts_if_headless(physics):
 
 
 # ----------------------------------------------------------------------------- the wrapper
-class RoserEnv(gym.Wrapper):
-    """Action rescaling to [-1, 1], action repeat, float32 observations and step counts (§1)."""
+class RoserEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Action rescaling to [-1, 1], action repeat, float32 observations and step counts (§1).
+
+    ``RecordConstructorArgs`` records the constructor arguments in the env spec, so that
+    ``gymnasium.make(env.spec)`` (and gymnasium's ``check_env``) can rebuild the wrapped env.
+    The observation space keeps the inner env's bounds (Pendulum's are finite), flattened.
+    """
 
     def __init__(self, env, name, action_repeat, seed=None, max_episode_frames=None):
+        gym.utils.RecordConstructorArgs.__init__(self, name=name, action_repeat=action_repeat, seed=seed,
+                                                 max_episode_frames=max_episode_frames)
         super().__init__(env)
         if not isinstance(env.action_space, spaces.Box):
             raise ValueError(f"{name!r} has action space {env.action_space}; roser_lib needs a "
@@ -192,11 +219,10 @@ class RoserEnv(gym.Wrapper):
         obs_space = env.observation_space
         if isinstance(obs_space, spaces.Dict):
             self._obs_fn = _Flattener({k: s.shape for k, s in obs_space.spaces.items()})
-            self.observation_space = spaces.Box(-np.inf, np.inf, (self._obs_fn.dim,), np.float32)
+            self.observation_space = _flat_box(list(obs_space.spaces.values()), self._obs_fn.dim)
         elif isinstance(obs_space, spaces.Box):
             self._obs_fn = None if obs_space.dtype == np.float32 else _to_float32
-            self.observation_space = spaces.Box(-np.inf, np.inf, (int(np.prod(obs_space.shape)),),
-                                                np.float32)
+            self.observation_space = _flat_box([obs_space], int(np.prod(obs_space.shape)))
         else:
             raise ValueError(f"{name!r} has observation space {obs_space}; need Box or Dict")
         self._episode_frames = 0

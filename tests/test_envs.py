@@ -245,3 +245,36 @@ def test_myosuite_paper_tasks(name, dims):
     assert episode_agent_steps(env) == 50
     _, _, _, _, info = env.step(env.action_space.sample())
     assert info["env_steps"] == 2 and info["success"] in (0.0, 1.0)
+
+
+# ------------------------------------------------------------------ the ecosystem's own checkers
+SUITE_ENVS = ["dmc:cartpole-swingup", "gym:Pendulum-v1", "gym:HalfCheetah-v5"]
+
+
+@pytest.mark.parametrize("name", SUITE_ENVS)
+def test_gymnasium_check_env_passes_and_the_spec_rebuilds_the_env(name):
+    from gymnasium.utils.env_checker import check_env
+
+    env = make_env(name, seed=0)
+    check_env(env, skip_render_check=True)  # raises on any violation of the Env API
+    if name.startswith("gym:"):  # the spec records RoserEnv's arguments, so gymnasium can rebuild it
+        rebuilt = gym.make(env.spec)
+        assert type(rebuilt) is type(env) and rebuilt.get_wrapper_attr("action_repeat") == env.action_repeat
+        assert rebuilt.observation_space == env.observation_space
+
+
+@pytest.mark.parametrize("name", SUITE_ENVS)
+def test_stable_baselines3_check_env_passes(name):
+    sb3_env_checker = pytest.importorskip(
+        "stable_baselines3.common.env_checker",
+        reason="stable-baselines3 is not installed (extra 'bench'; the lead pins stable-baselines3==2.9.2)")
+    sb3_env_checker.check_env(make_env(name, seed=0), warn=True, skip_render_check=True)
+
+
+def test_wrapped_observation_bounds_keep_the_inner_envs_bounds():
+    env = make_env("gym:Pendulum-v1", seed=0)
+    inner = gym.make("Pendulum-v1").observation_space  # [cos, sin, angular velocity]
+    np.testing.assert_array_equal(env.observation_space.low, np.array([-1.0, -1.0, -8.0], np.float32))
+    np.testing.assert_array_equal(env.observation_space.high, inner.high.astype(np.float32))
+    dmc = make_env("dmc:cartpole-swingup", seed=0).observation_space  # DMC specs carry no bounds
+    assert not dmc.is_bounded("below") and not dmc.is_bounded("above")
