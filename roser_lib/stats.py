@@ -312,8 +312,38 @@ def _need_columns(df: pd.DataFrame, columns, what: str) -> None:
         raise ValueError(f"{what} lacks columns {missing}; it has {list(df.columns)}")
 
 
+NONFINITE = ("raise", "drop")
+
+
+def _nonfinite_runs(rows: pd.DataFrame, step: str) -> pd.DataFrame:
+    """One row per run (exp_name, env_name, seed) whose values include NaN or inf, with the first
+    such step: the runs a curve or an aggregate would otherwise lose or turn into NaN."""
+    bad = rows[~np.isfinite(rows["value"].to_numpy(float))]
+    return (bad.sort_values(step).groupby(["exp_name", "env_name", "seed"], sort=False)[step].first()
+            .reset_index())
+
+
+def _handle_nonfinite(rows: pd.DataFrame, step: str, nonfinite: str, what: str) -> pd.DataFrame:
+    """Raise naming the runs with non-finite values (``nonfinite='raise'``), or drop those whole
+    runs with a warning that names them (``'drop'``); a run is never silently shortened."""
+    if nonfinite not in NONFINITE:
+        raise ValueError(f"nonfinite={nonfinite!r}; valid: {list(NONFINITE)}")
+    bad = _nonfinite_runs(rows, step)
+    if bad.empty:
+        return rows
+    names = ", ".join(f"{r['exp_name']}/{r['env_name']} seed {r['seed']} (from {step} {r[step]})"
+                      for _, r in bad.iterrows())
+    if nonfinite == "raise":
+        raise ValueError(f"{what}: non-finite values (a diverged run?) in {names}; fix or remove these runs, "
+                         "or pass nonfinite='drop' to leave them out with a warning")
+    warnings.warn(f"{what}: dropped {len(bad)} run(s) with non-finite values: {names}", stacklevel=3)
+    keys = pd.MultiIndex.from_frame(rows[["exp_name", "env_name", "seed"]])
+    drop = pd.MultiIndex.from_frame(bad[["exp_name", "env_name", "seed"]])
+    return rows[~keys.isin(drop)]
+
+
 def score_matrix(results: pd.DataFrame, normalisers: pd.DataFrame | None = None,
-                 last_k: int = 1, step: str = "env_step", envs=None,
+                 last_k: int = 1, step: str = "env_step", envs=None, nonfinite: str = "raise",
                  ) -> tuple[dict[str, np.ndarray], list[str]]:
     """Final scores per run from a long-format results table, as ``{exp_name: (runs, envs)}``.
 
@@ -321,7 +351,8 @@ def score_matrix(results: pd.DataFrame, normalisers: pd.DataFrame | None = None,
     (``eval_return`` or ``eval_success``) comes from the normaliser table, which also scales it
     (``None`` = ``roser_lib.paper.paper_normalisers()``). Errors: missing columns, an env without
     a normaliser, runs of one env that end at different steps or log ``step`` in mixed units
-    (different env_step/agent_step ratios), a method without runs on some env.
+    (different env_step/agent_step ratios), a method without runs on some env, a run with a
+    non-finite score (named; ``nonfinite='drop'`` leaves such runs out with a warning instead).
     """
     _need_columns(results, LONG_COLUMNS, "results table")
     if step not in ("env_step", "agent_step"):
@@ -339,6 +370,7 @@ def score_matrix(results: pd.DataFrame, normalisers: pd.DataFrame | None = None,
     rows = results[results["env_name"].isin(envs)]
     rows = rows[rows["metric"] == rows["env_name"].map(known)]
     rows = normalise(rows, normalisers)
+    rows = _handle_nonfinite(rows, step, nonfinite, "score_matrix")
     finals = []
     for (exp, env, seed), g in rows.groupby(["exp_name", "env_name", "seed"], sort=False):
         g = g.sort_values(step)
@@ -371,8 +403,13 @@ def score_matrix(results: pd.DataFrame, normalisers: pd.DataFrame | None = None,
 
 
 def curve_intervals(results: pd.DataFrame, metric: str, step: str = "env_step",
-                    reps: int | None = None, seed: int = 0) -> pd.DataFrame:
-    """Mean over seeds and pointwise 95% bootstrap CI (rliable, over runs) per exp/env/step."""
+                    reps: int | None = None, seed: int = 0, nonfinite: str = "raise") -> pd.DataFrame:
+    """Mean over seeds and pointwise 95% bootstrap CI (rliable, over runs) per exp/env/step.
+
+    A run with a NaN or infinite value (a diverged seed) is an error naming it; with
+    ``nonfinite='drop'`` the whole run is left out and a warning names it. Steps that some seeds
+    lack are dropped with a warning naming those seeds.
+    """
     _need_columns(results, LONG_COLUMNS, "results table")
     if step not in ("env_step", "agent_step"):
         raise ValueError(f"step={step!r}; valid: ['env_step', 'agent_step']")
@@ -380,13 +417,15 @@ def curve_intervals(results: pd.DataFrame, metric: str, step: str = "env_step",
     if rows.empty:
         raise ValueError(f"no rows with metric {metric!r}; present: "
                          f"{sorted(results['metric'].unique())}")
+    rows = _handle_nonfinite(rows, step, nonfinite, f"curve_intervals({metric!r})")
     reps = default_reps(reps)
     out = []
     for (exp, env), g in rows.groupby(["exp_name", "env_name"], sort=False):
-        wide = g.pivot_table(index="seed", columns=step, values="value", aggfunc="mean")
+        wide = g.pivot_table(index="seed", columns=step, values="value", aggfunc="mean", dropna=False)
         full = wide.dropna(axis=1)
         if full.shape[1] < wide.shape[1]:
-            warnings.warn(f"{exp}/{env}: {wide.shape[1] - full.shape[1]} {step}s lack some seeds "
+            lacking = sorted(wide.index[wide.isna().any(axis=1)].tolist())
+            warnings.warn(f"{exp}/{env}: {wide.shape[1] - full.shape[1]} {step}s lack seed(s) {lacking} "
                           "and are dropped from the curve", stacklevel=2)
         x = full.to_numpy(float)
         mean = x.mean(axis=0)

@@ -209,18 +209,79 @@ def test_deltas_and_sign_map():
     assert set(one["evidence"]) == {"single run: sign only"}
 
 
+def _paper_csv(name):
+    """A data/paper table read with the csv module, independently of roser_lib.paper."""
+    import csv
+
+    from roser_lib.provenance import REPO_ROOT
+    with open(REPO_ROOT / "data" / "paper" / name, newline="") as f:
+        return list(csv.DictReader(f))
+
+
 def test_reanalysis_of_the_paper():
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no silent numerical warnings in the report
         res = report.reanalyse_paper(reps=50)
+    # Every expected value below is recomputed here from the paper's CSV tables with numpy/scipy,
+    # not copied from the report's output.
+    from scipy.stats import trim_mean
+
+    tasks = _paper_csv("main_results.csv")
+    raw: dict = {}
+    for row in tasks:
+        raw.setdefault(row["method"], []).append(float(row["score"]))
+    printed = {(r["aggregate"], r["method"]): float(r["score"]) for r in _paper_csv("main_results_aggregates.csv")}
+    recompute = {"Mean": np.mean, "Median": np.median, "IQM": lambda x: trim_mean(x, 0.25)}
+    want = {agg: sum(abs(f(np.array(raw[m])) - printed[(agg, m)]) <= 0.5 for (a, m) in printed if a == agg)
+            for agg, f in recompute.items()}
     pv = res["printed_vs_recomputed"].groupby("aggregate")["reproduced"].sum()
-    assert pv["Mean"] == 6 and pv["Median"] == 6 and pv["IQM"] == 0
+    assert {agg: int(pv[agg]) for agg in recompute} == want
+
+    syn = {(r["framework"], r["variant"]): float(r["iqm"]) for r in _paper_csv("synergy_analysis.csv")}
+
+    def interaction(new, old):  # (effect of the refinement inside ROSER) - (its effect in vanilla SAC)
+        return (syn[("ROSER", new)] - syn[("ROSER", old)]) - (syn[("Vanilla SAC", new)] - syn[("Vanilla SAC", old)])
+
     a = res["analysis"].set_index("refinement")
-    assert a.loc["R★ vs R", "interaction"] == pytest.approx(0.158)
-    assert a.loc["ER(U2P) vs ER(P)", "interaction"] == pytest.approx(0.127)
+    assert a.loc["R★ vs R", "interaction"] == pytest.approx(interaction("R★", "R"))
+    assert a.loc["ER(U2P) vs ER(P)", "interaction"] == pytest.approx(interaction("ER(U2P)", "ER(P)"))
+    claims = {r["claim"]: float(r["value"]) for r in _paper_csv("text_claims.csv")}
+    stated = (claims["rstar_delta_vanilla"], claims["rstar_delta_roser"])
+    assert a.loc["R★ vs R", "text_matches_table"] == bool(np.allclose(
+        stated, (syn[("Vanilla SAC", "R★")] - syn[("Vanilla SAC", "R")], syn[("ROSER", "R★")] - syn[("ROSER", "R")])))
     assert a["text_matches_table"].all()
+
     g = res["gains"].set_index(["source", "aggregate", "scope"])
-    assert g.loc[("printed (raw)", "IQM", "all"), "gain_pct"] == pytest.approx(100 * (374 / 310 - 1))
+    assert g.loc[("printed (raw)", "IQM", "all"), "gain_pct"] == pytest.approx(
+        100 * (printed[("IQM", "ROSER")] / printed[("IQM", "Naive Stack")] - 1))
     assert "minus_abstract_pp" in g and not res["os_r"]["computable"]
-    assert res["meta"]["reps"] == 50 and res["roser_vs_naive_tasks"]["wins"] == 11
-    assert any("17.60" in t for t in res["statements"])
+    by_task = {}
+    for row in tasks:
+        by_task.setdefault(row["task_id"], {})[row["method"]] = float(row["score"])
+    wins = sum(t["ROSER"] > t["Naive Stack"] for t in by_task.values())
+    assert res["meta"]["reps"] == 50 and res["roser_vs_naive_tasks"]["wins"] == wins
+    assert any(f"{claims['abstract_gain_over_naive']:.2f}" in t for t in res["statements"])
+
+
+def test_curve_intervals_name_a_diverged_run_instead_of_dropping_it():
+    df = _long({"sac": 0.0}, envs=("e1",))
+    df.loc[(df["seed"] == 1) & (df["env_step"] == 200), "value"] = np.nan  # seed 1 diverged at 200
+    with pytest.raises(ValueError, match=r"sac/e1 seed 1 \(from env_step 200\)"):
+        stats.curve_intervals(df, "eval_return", reps=REPS)
+    with pytest.warns(UserWarning, match=r"dropped 1 run.*sac/e1 seed 1"):
+        ci = stats.curve_intervals(df, "eval_return", reps=REPS, nonfinite="drop")
+    # the whole run is left out, not just its bad point: means of seeds 0 and 2 at every step
+    assert list(ci["mean"]) == pytest.approx([np.mean([0 + k, 20 + k]) for k in range(3)])
+    assert (ci["n_seeds"] == 2).all()
+    full = _long({"sac": 0.0}, envs=("e1",))
+    with pytest.warns(UserWarning, match=r"1 env_steps lack seed\(s\) \[2\]"):
+        stats.curve_intervals(full[~((full["seed"] == 2) & (full["env_step"] == 300))], "eval_return", reps=REPS)
+
+
+def test_score_matrix_names_runs_with_non_finite_scores():
+    df = _long({"sac": 0.0, "roser": 5.0})
+    df.loc[(df["exp_name"] == "roser") & (df["seed"] == 2) & (df["env_name"] == "e2"), "value"] = np.inf
+    with pytest.raises(ValueError, match="roser/e2 seed 2"):
+        stats.score_matrix(df, NORMS)
+    with pytest.warns(UserWarning, match="roser/e2 seed 2"), pytest.raises(ValueError, match="runs per env"):
+        stats.score_matrix(df, NORMS, nonfinite="drop")  # then roser lacks a run on e2: rliable refuses
