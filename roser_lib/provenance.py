@@ -1,23 +1,69 @@
-"""Provenance for every result file: command, commit, package versions, hardware; atomic writes."""
+"""Provenance for every result file: command, commit, package versions, hardware; atomic writes.
+
+Where results go by default: :func:`default_runs_root` (used by ``roser_lib.sweep`` and every
+other writer of studies; helper W: this is the function's name). It is ``data/runs`` of the
+project when the current directory is inside this project's source tree, else ``./runs`` of the
+current directory, never a folder next to an installed (non-editable) package.
+"""
 from __future__ import annotations
 
 import json
 import os
 import platform
+import re
+import stat
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+REPO_ROOT = Path(__file__).resolve().parent.parent  # the source tree (site-packages when installed)
+PROJECT_NAME = "roser_lib"
 PACKAGES = ("torch", "numpy", "pandas", "gymnasium", "dm-control", "mujoco", "rliable", "scipy", "matplotlib", "seaborn")
 
 
+def is_project_root(path: str | Path) -> bool:
+    """True for a checkout of this project: a ``pyproject.toml`` naming the roser_lib project beside a
+    ``roser_lib`` package folder (an installed copy in site-packages has no pyproject.toml)."""
+    path = Path(path)
+    try:
+        text = (path / "pyproject.toml").read_text()
+    except OSError:
+        return False
+    return (path / "roser_lib" / "__init__.py").exists() and re.search(
+        rf'^name\s*=\s*"{PROJECT_NAME}"', text, re.MULTILINE) is not None
+
+
+def project_root(start: str | Path | None = None) -> Path | None:
+    """The nearest folder at or above ``start`` (default: the current directory) that is a
+    checkout of this project, or None."""
+    here = Path.cwd() if start is None else Path(start)
+    for folder in (here.resolve(), *here.resolve().parents):
+        if is_project_root(folder):
+            return folder
+    return None
+
+
+def default_runs_root() -> Path:
+    """Where studies go when no root is given: ``<project>/data/runs`` inside a checkout of this
+    project (its chapters read them there), ``./runs`` anywhere else. Never next to the package:
+    an installed copy would write into site-packages."""
+    root = project_root()
+    return root / "data" / "runs" if root is not None else Path.cwd() / "runs"
+
+
 def git_commit() -> str:
-    """The commit of the working tree, with ``-dirty`` when it has uncommitted changes."""
+    """The commit of the working tree, with ``-dirty`` when it has uncommitted changes; for an
+    installed copy (no source checkout around the package) ``installed-<version>``."""
+    if not is_project_root(REPO_ROOT):  # site-packages may sit inside some other git repository
+        try:
+            return f"installed-{metadata.version(PROJECT_NAME)}"
+        except metadata.PackageNotFoundError:
+            return "unknown"
     try:
         sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True,
                              check=True).stdout.strip()
@@ -62,12 +108,32 @@ def manifest(command: str | None = None, **extra: Any) -> dict[str, Any]:
     }
 
 
+_UMASK_LOCK = threading.Lock()
+
+
+def _umask() -> int:
+    """The process umask (only readable by setting it; the lock keeps threads from racing)."""
+    with _UMASK_LOCK:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return mask
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write via a temporary file in the same folder and ``os.replace``: a crash leaves the old file."""
+    """Write via a temporary file in the same folder and ``os.replace``: a crash leaves the old file.
+
+    The file gets the mode a plain ``open(path, "wb")`` would give it: an existing file keeps its
+    mode, a new one gets 0666 minus the umask (``mkstemp`` alone would make every result 0600).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        mode = stat.S_IMODE(path.stat().st_mode)
+    except FileNotFoundError:
+        mode = 0o666 & ~_umask()
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, mode)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()

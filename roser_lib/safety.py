@@ -1,0 +1,174 @@
+"""Stopping a run loudly when it diverges, and cleanly when it is asked to stop.
+
+* :func:`check_finite` looks at the metrics of a log step (losses, Q values, temperatures, as
+  ``(K,)`` tensors for the K seeds of a run, or floats) and raises :class:`DivergedError`
+  ("diverged at agent step t: critic_loss=nan (try a lower agent.critic_lr)") at the first
+  non-finite value, naming the seed. One host sync per call, whatever the number of metrics.
+  :func:`check_finite_array` does the same for actions and returns (numpy).
+* :class:`StopSignals` turns SIGINT/SIGTERM (Slurm sends SIGTERM before preemption) into a flag.
+  The trainer polls it at safe points (every env at an episode end), writes a checkpoint and
+  raises :class:`Interrupted`, whose ``exit_code`` is 128 + the signal (130 SIGINT, 143 SIGTERM).
+  A second SIGINT stops at once (KeyboardInterrupt), for a user who will not wait.
+* :class:`CheckpointClock` says when a checkpoint is due: every ``run.checkpoint_every`` agent
+  steps or every ``run.checkpoint_minutes`` of wall time, whichever comes first.
+"""
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import time
+from typing import Any, Mapping
+
+import numpy as np
+
+# Which learning rate to lower first when a metric stops being finite.
+_HINTS = (("critic", "agent.critic_lr"), ("q", "agent.critic_lr"), ("td", "agent.critic_lr"),
+          ("actor", "agent.actor_lr"), ("action", "agent.actor_lr"), ("entropy", "agent.actor_lr"),
+          ("alpha", "agent.temperature_lr"), ("temperature", "agent.temperature_lr"),
+          ("encoder", "rep.lr"), ("dynamics", "rep.lr"), ("reward_loss", "rep.lr"), ("terminal", "rep.lr"),
+          ("rep", "rep.lr"), ("priority", "agent.critic_lr"), ("return", "agent.critic_lr"))
+
+
+def hint(metric: str) -> str:
+    """The config field to try first when ``metric`` diverges."""
+    name = metric.lower()
+    for key, field in _HINTS:
+        if key in name:
+            return field
+    return "agent.critic_lr"
+
+
+class DivergedError(RuntimeError):
+    """A run produced a non-finite value. ``details``: agent_step, metric, value, seed, member."""
+
+    def __init__(self, step: int, metric: str, value: float, member: int | None = None, seed: int | None = None):
+        self.details = {"agent_step": int(step), "metric": metric, "value": float(value), "member": member,
+                        "seed": seed}
+        who = f" (seed {seed})" if seed is not None else ""
+        super().__init__(f"diverged at agent step {step}: {metric}={value}{who} (try a lower {hint(metric)})")
+
+    @property
+    def exit_code(self) -> int:
+        return 3
+
+
+def check_finite(metrics: Mapping[str, Any], step: int, seeds: list[int] | None = None) -> None:
+    """Raise :class:`DivergedError` for the first non-finite entry of ``metrics``.
+
+    Values are floats, numpy arrays or torch tensors of shape ``()`` or ``(K,)`` (member k is
+    seed ``seeds[k]``). Tensors are stacked on their device and moved to the host once.
+    """
+    if not metrics:
+        return
+    rows, tensors = [], {}
+    for name in metrics:
+        v = metrics[name]
+        if hasattr(v, "detach"):  # torch tensor: gather on device, one transfer below
+            tensors[name] = v.detach().reshape(-1).double()
+        else:
+            rows.append((name, np.asarray(v, dtype=float).reshape(-1)))
+    if tensors:
+        import torch
+
+        width = max(t.numel() for t in tensors.values())
+        stacked = torch.stack([t.expand(width) if t.numel() == 1 else t for t in tensors.values()])
+        if bool(torch.isfinite(stacked).all()):  # the one host sync of the common case
+            stacked = None
+        else:
+            rows += list(zip(tensors, stacked.cpu().numpy()))
+    for name, values in rows:
+        bad = np.flatnonzero(~np.isfinite(values))
+        if len(bad):
+            k = int(bad[0])
+            member = k if values.size > 1 or seeds else None
+            seed = seeds[k] if seeds is not None and k < len(seeds) else None
+            raise DivergedError(step, name, float(values[k]), member, seed)
+
+
+def check_finite_array(name: str, values, step: int, seeds: list[int] | None = None) -> None:
+    """:func:`check_finite` for one numpy array whose first axis is the member (actions ``(K, A)``,
+    returns ``(K,)``): cheap enough to call on every action before it reaches the simulator."""
+    a = np.asarray(values, dtype=float)
+    if np.isfinite(a).all():
+        return
+    rows = a.reshape(a.shape[0], -1) if a.ndim > 1 else a.reshape(-1, 1)
+    k = int(np.flatnonzero(~np.isfinite(rows).all(axis=1))[0])
+    value = float(rows[k][~np.isfinite(rows[k])][0])
+    member = k if (a.ndim >= 1 and a.shape[0] > 1) or seeds else None
+    seed = seeds[k] if seeds is not None and k < len(seeds) else None
+    raise DivergedError(step, name, value, member, seed)
+
+
+# ---------------------------------------------------------------------------------- signals
+class Interrupted(Exception):
+    """The run stopped on a signal after writing a checkpoint; ``exit_code`` = 128 + signal."""
+
+    def __init__(self, signum: int, step: int, out_dir=None):
+        self.signum, self.step, self.out_dir = int(signum), int(step), out_dir
+        name = signal.Signals(self.signum).name
+        where = f"; the checkpoint in {out_dir} resumes it" if out_dir is not None else ""
+        super().__init__(f"stopped by {name} at agent step {step}{where}")
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+
+class StopSignals:
+    """``with StopSignals() as stop:`` SIGINT/SIGTERM set ``stop.signum`` instead of killing.
+
+    Handlers are installed only in the main thread (elsewhere Python cannot), and the previous
+    handlers come back on exit. A second SIGINT while one is pending raises KeyboardInterrupt at
+    once; a second SIGTERM exits at once with the default action.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, enabled: bool = True):
+        self.enabled = enabled
+        self.signum: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
+
+    def _handle(self, signum, frame) -> None:
+        if self.signum is not None:  # asked twice: stop now
+            signal.signal(signum, self._previous.get(signum, signal.SIG_DFL))
+            if signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            signal.raise_signal(signum)
+            return
+        self.signum = signum
+        print(f"\n{signal.Signals(signum).name} received: writing a checkpoint at the next episode end, then "
+              "stopping (send it again to stop at once)", flush=True)
+
+    def __enter__(self) -> "StopSignals":
+        if self.enabled and threading.current_thread() is threading.main_thread():
+            for s in self.SIGNALS:
+                self._previous[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+        self._previous.clear()
+
+
+class CheckpointClock:
+    """Due every ``every_steps`` agent steps or every ``minutes`` of wall time (0: steps only)."""
+
+    def __init__(self, every_steps: int, minutes: float = 0.0, step: int = 0, clock=time.monotonic):
+        self.every_steps, self.seconds, self.clock = int(every_steps), float(minutes) * 60.0, clock
+        self.mark(step)
+
+    def mark(self, step: int) -> None:
+        """A checkpoint was written (or the run started) at ``step``."""
+        self.last_step, self.last_time = int(step), self.clock()
+
+    def due(self, step: int) -> bool:
+        if step - self.last_step >= self.every_steps:
+            return True
+        return self.seconds > 0 and math.isfinite(self.seconds) and self.clock() - self.last_time >= self.seconds
