@@ -1,67 +1,173 @@
-"""Studies: presets x envs x seeds into ``data/runs/<study>/`` in long format, resumable.
+"""``python -m roser_lib sweep``: run a study file's cells on a backend, then collect them.
 
-Each cell is one :func:`roser_lib.trainer.train` run in ``<root>/<study>/cells/<preset>/<env>/seed<k>``;
-a cell whose ``manifest.json`` exists is finished and skipped (after checking that it was made by
-the same config: a preset that changed since makes the sweep stop with the cell named, rather than
-mix old and new runs), an unfinished one resumes from its checkpoint. ``shard=(k, n)`` runs every n-th cell starting at k, so a cluster array job can split a
-study; :func:`collect` then merges all finished cells into ``results.csv`` + ``manifest.json``.
+    python -m roser_lib sweep studies/NAME.toml [--backend local|slurm|submitit-local] [-j N]
+                              [--collect-only] [--root DIR] [--steps N] [--set KEY=VALUE ...]
+                              [--slurm KEY=VALUE ...] [--no-wait]
+
+The study file format is in :mod:`roser_lib.study` and ``data/runs/README.md``. Without a file,
+the flag form ``--study NAME --presets ... --envs ... --seeds ... [--scale S]`` describes the same
+study on the command line. Before the first cell starts, every cell's config is built and every
+environment is made once, and finished cells of another config stop the sweep (it would mix old
+and new runs); then the unfinished cells run (finished ones are skipped, started ones resume from
+their checkpoints), failing cells are recorded in their ``error.txt`` while the others go on, and
+:func:`roser_lib.study.collect` writes ``results.csv`` and ``manifest.json``. Exit status: 0 when
+every cell is finished, 1 when some failed or are unfinished, 2 for bad input.
 """
 from __future__ import annotations
 
-import json
-import time
+import argparse
+import shlex
+import sys
 from pathlib import Path
 
-import pandas as pd
-from tqdm.auto import tqdm
+from .backends import BACKENDS, CellJob, StudyProgress, execute
+from .envs import make_env
+from .study import StaleRunError, Study, collect, default_root, load_study, _display_path, cell_finished
 
-from .config import preset
-from .provenance import REPO_ROOT, atomic_write_text, manifest, write_json
-from .trainer import LOG_COLUMNS, finished_run, load_run, progress_disabled, train
-
-DEFAULT_ROOT = REPO_ROOT / "data" / "runs"
+PREFIX = "python -m roser_lib sweep"
 
 
-def _cell_dir(study_dir: Path, name: str, env: str, seed: int) -> Path:
-    return study_dir / "cells" / name.replace("/", "_") / env.replace(":", "_").replace("/", "_") / f"seed{seed}"
+def validate_envs(study: Study, cells) -> None:
+    """Make every env once (with the action repeat its cells use) so a bad name fails up front."""
+    for env in study.envs:
+        cfg = next(c.configs[0] for c in cells if c.env == env)
+        make_env(env, seed=0, action_repeat=cfg.run.action_repeat).close()
+
+
+def plan(study: Study, study_dir: Path) -> tuple[list, list]:
+    """Split the cells into (finished, to run); a stale or damaged run anywhere stops the sweep here."""
+    cells = study.cells()
+    done, todo, problems = [], [], []
+    for cell in cells:
+        try:
+            (done if cell_finished(cell, study_dir) else todo).append(cell)
+        except StaleRunError as err:
+            problems.append(f"{err} (the study's config changed)")
+        except ValueError as err:  # a corrupt manifest or truncated log: a person must look at it
+            problems.append(str(err))
+    if problems:
+        raise ValueError("the study folder holds runs that cannot be reused; nothing was started:\n  "
+                         + "\n  ".join(problems))
+    return done, todo
+
+
+def run_study(study: Study, root: str | Path | None = None, backend: str = "local", workers: int = 1,
+              collect_only: bool = False, slurm: dict | None = None, wait_for_jobs: bool = True,
+              command: str | None = None, collection_command: str | None = None) -> int:
+    """Run and collect a study; return the exit status (0 all finished, 1 otherwise)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; valid choices: {', '.join(BACKENDS)}")
+    study_dir = Path(root or default_root()) / study.name
+    command = command or regenerate_command(study)
+    done, todo = plan(study, study_dir)
+    if not collect_only:
+        validate_envs(study, done + todo)
+    failures, elsewhere = [], []
+    if not collect_only and todo:
+        jobs = [CellJob(cell, str(study_dir), backend) for cell in todo]
+        print(f"study {study.name}: {len(done)} of {len(done) + len(todo)} cells finished, "
+              f"{len(jobs)} to run on {backend}" + (f" (-j {workers})" if backend != "slurm" else ""), file=sys.stderr)
+        with StudyProgress(done + todo, study_dir, {c.label for c in done}) as progress:
+            results = execute(jobs, backend, workers, {**study.slurm, **(slurm or {})}, study_dir / ".submitit",
+                              on_result=progress.cell_result, wait_for_jobs=wait_for_jobs)
+        if not wait_for_jobs:
+            for r in results:
+                print(f"submitted {r['cell']}: job {r['job_id']}", file=sys.stderr)
+            print(f"rerun `{command}` once the jobs ended to collect (and resubmit unfinished cells)", file=sys.stderr)
+            return 0
+        failures += [(r["cell"], r["message"], r.get("error_file", "")) for r in results if r["status"] == "failed"]
+        elsewhere = [(r["cell"], r["message"]) for r in results if r["status"] == "locked"]
+    out = collect(study, study_dir, command=command, collection_command=collection_command or command)
+    print(f"study {study.name}: {out['cells_done']} of {out['cells_total']} cells finished; "
+          f"results in {study_dir / 'results.csv'}", file=sys.stderr)
+    for label, message in elsewhere:
+        print(f"  running elsewhere: {label}: {message}", file=sys.stderr)
+    for label, message, path in failures:
+        print(f"  FAILED {label}: {message.strip().splitlines()[-1] if message.strip() else ''}"
+              + (f" (see {path})" if path else ""), file=sys.stderr)
+    return 0 if out["cells_done"] == out["cells_total"] else 1
+
+
+def regenerate_command(study: Study, file_extras: list[str] | None = None) -> str:
+    """A runnable line that rebuilds the study: its file (plus the command-line additions that
+    changed its configs), or the flag form for a study without a file."""
+    if study.source is not None:
+        parts = [_display_path(study.source), *(file_extras or [])]
+    else:
+        parts = ["--study", study.name, "--presets", *study.presets, "--envs", *study.envs,
+                 "--seeds", *map(str, study.seeds), "--scale", study.scale]
+        parts += ["--steps", str(study.steps)] if study.steps is not None else []
+        for key, value in study.overrides.items():
+            parts += ["--set", f"{key}={value}"]
+    return f"{PREFIX} {shlex.join(parts)}"
+
+
+def _pairs(values: list[str] | None, flag: str) -> dict[str, str]:
+    out = {}
+    for pair in values or []:
+        if "=" not in pair:
+            raise ValueError(f"{flag} expects KEY=VALUE, got {pair!r} (e.g. {flag} "
+                             + ("agent.batch_size=128)" if flag == "--set" else "partition=gpu)"))
+        key, value = pair.split("=", 1)
+        out[key.strip()] = value.strip()
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PREFIX, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("study_file", nargs="?", help="studies/NAME.toml (or use the flag form below)")
+    p.add_argument("--backend", default="local", choices=BACKENDS)
+    p.add_argument("-j", "--jobs", type=int, default=1, help="cells at once (local pool, submitit-local chunk)")
+    p.add_argument("--collect-only", action="store_true", help="train nothing: rewrite results.csv and manifest.json")
+    p.add_argument("--root", default=None, help="results root (default: the project's data/runs)")
+    p.add_argument("--steps", type=int, default=None, help="total agent steps, replaces the file's `steps`")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="config override for every cell, repeatable")
+    p.add_argument("--slurm", action="append", metavar="KEY=VALUE",
+                   help="submitit/Slurm parameter (timeout_min=600, partition=gpu, ...), repeatable")
+    p.add_argument("--no-wait", action="store_true", help="slurm: submit and exit; rerun the command to collect")
+    flags = p.add_argument_group("flag form (instead of a study file)")
+    flags.add_argument("--study", help="study name")
+    flags.add_argument("--presets", nargs="+")
+    flags.add_argument("--envs", nargs="+")
+    flags.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    flags.add_argument("--scale", default="demo")
+    return p
+
+
+def study_from_args(args) -> Study:
+    overrides, slurm = _pairs(args.set, "--set"), _pairs(args.slurm, "--slurm")
+    if args.study_file:
+        if args.study or args.presets or args.envs:
+            raise ValueError("give a study file or --study/--presets/--envs, not both")
+        return load_study(args.study_file).with_changes(steps=args.steps, overrides=overrides, slurm=slurm)
+    if not (args.study and args.presets and args.envs):
+        raise ValueError("give a study file (studies/NAME.toml) or all of --study, --presets and --envs")
+    return Study(args.study, args.scale, tuple(args.presets), tuple(args.envs), tuple(args.seeds), args.steps,
+                 overrides, slurm)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    try:
+        study = study_from_args(args)
+        extras = ([f"--steps={args.steps}"] if args.steps is not None else []) + [f"--set={p}" for p in args.set or []]
+        command = regenerate_command(study, extras)
+        return run_study(study, root=args.root, backend=args.backend, workers=args.jobs,
+                         collect_only=args.collect_only,
+                         wait_for_jobs=not args.no_wait, command=command,
+                         collection_command=f"{PREFIX} {shlex.join(argv)}")
+    except (ValueError, ImportError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
 
 
 def run_sweep(study: str, presets: list[str], envs: list[str], seeds: list[int], scale: str = "demo",
               steps: int | None = None, overrides: dict | None = None, root: str | Path | None = None,
-              shard: tuple[int, int] = (0, 1), command: str | None = None) -> pd.DataFrame:
-    study_dir = Path(root or DEFAULT_ROOT) / study
-    extra = dict(overrides or {})
-    if steps is not None:
-        extra["run.total_agent_steps"] = steps
-    # seed-major order: a study stopped early still has every preset for its first seeds
-    cells = [(p, e, s) for s in seeds for p in presets for e in envs]
-    cfgs = [preset(p, scale, env=e, seed=s, **extra) for p, e, s in cells]  # validate everything up front
-    k, n = shard
-    start = time.perf_counter()
-    mine = list(zip(cells, cfgs))[k::n]
-    for (name, env, seed), cfg in tqdm(mine, desc=f"study {study}", unit="run", disable=progress_disabled()):
-        out = _cell_dir(study_dir, name, env, seed)
-        if finished_run(out, cfg):  # raises for a cell of an older config
-            continue
-        train(cfg, out_dir=out, progress=False)
-    return collect(study, root=root, command=command, wall_time_s=time.perf_counter() - start, scale=scale,
-                   overrides=extra)
-
-
-def collect(study: str, root: str | Path | None = None, command: str | None = None, **extra) -> pd.DataFrame:
-    """Merge every finished cell of a study into ``results.csv`` and write the study manifest."""
-    study_dir = Path(root or DEFAULT_ROOT) / study
-    frames, cells = [], []
-    for manifest_path in sorted(study_dir.glob("cells/*/*/seed*/manifest.json")):
-        cfg, frame = load_run(manifest_path.parent)
-        frames.append(frame)
-        cell_manifest = json.loads(manifest_path.read_text())
-        cells.append({"exp_name": cfg.run.exp_name, "env": cfg.run.env, "seed": cfg.run.seed,
-                      "config_hash": cfg.hash(), "wall_time_s": cell_manifest.get("wall_time_s"),
-                      "git_commit": cell_manifest.get("git_commit")})
-    if not frames:
-        raise FileNotFoundError(f"no finished runs under {study_dir}/cells")
-    results = pd.concat(frames, ignore_index=True)[LOG_COLUMNS]
-    atomic_write_text(study_dir / "results.csv", results.to_csv(index=False))
-    write_json(study_dir / "manifest.json", manifest(command=command, study=study, cells=cells, **extra))
-    return results
+              shard: tuple[int, int] = (0, 1), command: str | None = None) -> int:
+    """Transitional: the call of a ``cli.py`` that does not yet dispatch ``sweep`` to :func:`main`.
+    TODO(remove once roser_lib/cli.py with the dispatch is committed)."""
+    if tuple(shard) != (0, 1):
+        raise ValueError("--shard is gone: use --backend slurm (one job per cell) or -j N")
+    return run_study(Study(study, scale, tuple(presets), tuple(envs), tuple(seeds), steps, dict(overrides or {})),
+                     root=root)

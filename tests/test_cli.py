@@ -64,7 +64,7 @@ def test_sweep_collects_a_long_format_study(tmp_path):
     results = pd.read_csv(tmp_path / "tiny" / "results.csv")
     assert set(results.exp_name) == {"sac", "sac+os"} and set(results.seed) == {0, 1}
     manifest = json.loads((tmp_path / "tiny" / "manifest.json").read_text())
-    assert len(manifest["cells"]) == 4 and "sweep" in manifest["command"]
+    assert len(manifest["runs"]) == 4 and len(manifest["cells"]) == 2 and "sweep" in manifest["command"]
     assert manifest["overrides"] == {"warmup_steps": "100", "run.total_agent_steps": 150}
     # the same study with a changed config must not silently keep the old cells
     proc = cli("sweep", "--study", "tiny", "--presets", "sac", "--envs", "gym:Pendulum-v1", "--seeds", "0",

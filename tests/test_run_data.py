@@ -1,18 +1,65 @@
-"""data/runs: every study on disk is what the current presets would produce, with its provenance.
+"""data/runs: every committed study is consistent with its manifest and with the current presets.
 
-If a preset changes (a scale field, a component default), this fails until the study is regenerated
-with the command in its manifest, so the book never shows runs of a config it no longer describes.
+Consistency, not completeness: a study whose cells are still being trained (some cells unfinished)
+passes, as long as every cell its manifest calls done is finished on disk, ``results.csv`` holds
+exactly those cells, and their configs are what the current presets build. If a preset changes,
+this fails until the study is regenerated with the command in its manifest, so the book never
+shows runs of a config it no longer describes.
 """
 import json
+import shutil
+from pathlib import Path
 
 import pandas as pd
 import pytest
 
 from roser_lib.config import preset
 from roser_lib.provenance import REPO_ROOT
+from roser_lib.study import Study, collect, load_study, safe_name, seed_state
 from roser_lib.trainer import LOG_COLUMNS, load_run
 
-STUDIES = sorted(p.parent for p in (REPO_ROOT / "data" / "runs").glob("*/manifest.json"))
+RUNS = REPO_ROOT / "data" / "runs"
+STUDIES = sorted(p.parent for p in RUNS.glob("*/manifest.json"))
+KEYS = {"study", "command", "grid", "scale", "overrides", "cells", "runs", "collections", "git_commit", "versions",
+        "hardware", "created"}
+
+
+def check_study(study_dir: Path) -> dict:
+    """Assert a study folder's consistency; return its manifest."""
+    man = json.loads((study_dir / "manifest.json").read_text())
+    assert KEYS <= set(man), f"{study_dir}/manifest.json lacks {sorted(KEYS - set(man))}"
+    assert man["study"] == study_dir.name and man["command"].startswith("python -m roser_lib sweep ")
+    if man.get("study_file"):
+        assert load_study(REPO_ROOT / man["study_file"]).name == study_dir.name
+    grid = man["grid"]
+    requested = {(p, e) for p in grid["presets"] if p not in grid.get("aliases", {}) for e in grid["envs"]}
+    assert {(c["preset"], c["env"]) for c in man["cells"]} == requested
+    assert man["cells_done"] == sum(c["status"] == "done" for c in man["cells"])
+    frames, runs = [], []
+    for cell in man["cells"]:
+        cell_dir = study_dir / "cells" / safe_name(cell["exp_name"]) / safe_name(cell["env"])
+        assert cell["dir"] == str(cell_dir.relative_to(study_dir)) and cell["seeds"] == grid["seeds"]
+        if cell["status"] != "done":
+            continue
+        assert {"git_commit", "versions", "hardware", "wall_time_s"} <= set(cell)
+        for seed in cell["seeds"]:
+            expected = preset(cell["preset"], man["scale"], env=cell["env"], seed=seed, **man["overrides"])
+            run_dir = cell_dir / f"seed{seed}"
+            assert seed_state(run_dir, expected) == "done", f"{run_dir} is not a finished run"  # hash, log length
+            cfg, log = load_run(run_dir)
+            assert cfg == expected, f"{run_dir} was made by an older config: regenerate with {man['command']}"
+            assert cell["config_hashes"][str(seed)] == expected.hash()
+            frames.append(log[LOG_COLUMNS])
+            runs.append((cell["exp_name"], cell["env"], seed))
+    assert [(r["exp_name"], r["env"], r["seed"]) for r in man["runs"]] == runs
+    results = pd.read_csv(study_dir / "results.csv")
+    assert list(results.columns) == LOG_COLUMNS
+    collected = pd.concat(frames, ignore_index=True) if frames else results.iloc[:0]
+    pd.testing.assert_frame_equal(results, collected, check_dtype=bool(frames))
+    added = [key for entry in man["collections"] for key in entry["cells_added"]]
+    assert len(added) == len(set(added)), "a cell was added by two collections"
+    assert {f"{c['exp_name']}|{c['env']}" for c in man["cells"] if c["status"] == "done"} <= set(added)
+    return man
 
 
 def test_there_is_a_study():
@@ -20,17 +67,23 @@ def test_there_is_a_study():
 
 
 @pytest.mark.parametrize("study", STUDIES, ids=lambda p: p.name)
-def test_study_cells_match_the_current_presets_and_results(study):
-    man = json.loads((study / "manifest.json").read_text())
-    assert {"command", "git_commit", "versions", "hardware", "scale", "overrides", "cells"} <= set(man)
-    assert man["command"].startswith("python -m roser_lib sweep") and "--shard" not in man["command"]
-    frames = []
-    for cell in man["cells"]:
-        cfg, log = load_run(study / "cells" / cell["exp_name"] / cell["env"].replace(":", "_") / f"seed{cell['seed']}")
-        expected = preset(cfg.run.exp_name, man["scale"], env=cfg.run.env, seed=cfg.run.seed, **man["overrides"])
-        assert cfg == expected, f"{cell} was made by an older config: regenerate with {man['command']}"
-        assert cell["config_hash"] == expected.hash()
-        frames.append(log)
-    results = pd.read_csv(study / "results.csv")
-    assert list(results.columns) == LOG_COLUMNS
-    pd.testing.assert_frame_equal(results, pd.concat(frames, ignore_index=True)[LOG_COLUMNS], check_like=False)
+def test_committed_study_is_consistent_with_its_manifest_and_the_presets(study):
+    check_study(study)
+
+
+def test_a_partial_study_passes_and_collects_only_its_finished_cells(tmp_path):
+    source = RUNS / "pendulum_components"
+    man = json.loads((source / "manifest.json").read_text())
+    copy = tmp_path / source.name
+    shutil.copytree(source, copy)
+    unfinished = man["cells"][-1]
+    (copy / unfinished["dir"] / f"seed{unfinished['seeds'][0]}" / "manifest.json").unlink()  # as if still training
+    grid = man["grid"]
+    study = Study(man["study"], grid["scale"], tuple(grid["presets"]), tuple(grid["envs"]), tuple(grid["seeds"]),
+                  grid["steps"], grid["overrides"])
+    collect(study, copy, command=man["command"])
+    partial = check_study(copy)
+    assert partial["cells_done"] == len(man["cells"]) - 1
+    statuses = {c["exp_name"]: c["status"] for c in partial["cells"]}
+    assert statuses[unfinished["exp_name"]] == "unfinished"
+    assert unfinished["exp_name"] not in set(pd.read_csv(copy / "results.csv").exp_name)

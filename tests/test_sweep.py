@@ -1,0 +1,193 @@
+"""The study runner: study files, cell layout, finished-cell checks, failures, backends, provenance."""
+import json
+import shutil
+
+import pandas as pd
+import pytest
+
+from roser_lib import config as config_module
+from roser_lib.backends import CellJob, StudyProgress, _last_logged_step, run_cell, submitit_parameters
+from roser_lib.locks import RunLock
+from roser_lib.study import Study, load_study
+from roser_lib.sweep import main as sweep_main
+from roser_lib.trainer import LOG_COLUMNS
+
+ENV = "gym:Pendulum-v1"
+
+
+def study_file(folder, name, presets=("sac",), seeds=(0, 1), steps=120, extra=""):
+    path = folder / f"{name}.toml"
+    path.write_text(f'name = "{name}"\nscale = "smoke"\npresets = {list(presets)!r}\nenvs = ["{ENV}"]\n'
+                    f'seeds = {list(seeds)!r}\nsteps = {steps}\n{extra}\n'
+                    '[overrides]\n"agent.warmup_steps" = 100\n'.replace("'", '"'))
+    return path
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """One small study, trained once in this process: 1 cell x 2 seeds."""
+    folder = tmp_path_factory.mktemp("study")
+    path = study_file(folder, "tiny")
+    assert sweep_main([str(path), "--root", str(folder / "root")]) == 0
+    return path, folder / "root" / "tiny"
+
+
+def test_the_cell_layout_is_the_committed_one(finished):
+    _, study_dir = finished
+    cell = study_dir / "cells" / "sac" / "gym_Pendulum-v1"
+    assert sorted(p.name for p in cell.iterdir() if p.is_dir()) == ["seed0", "seed1"]
+    for seed in (0, 1):  # each seed folder is a single run's folder: what data/runs/pendulum_components holds
+        run = cell / f"seed{seed}"
+        assert {"config.json", "log.csv", "manifest.json"} <= {p.name for p in run.iterdir()}
+        assert not (run / ".lock").exists() and not (cell / ".lock").exists()
+        assert json.loads((run / "config.json").read_text())["run"]["seed"] == seed
+        log = pd.read_csv(run / "log.csv")
+        assert set(log.seed) == {seed} and log.agent_step.max() == 120
+    results = pd.read_csv(study_dir / "results.csv")
+    logs = [pd.read_csv(cell / f"seed{s}" / "log.csv") for s in (0, 1)]
+    pd.testing.assert_frame_equal(results, pd.concat(logs, ignore_index=True)[LOG_COLUMNS])
+
+
+def test_the_manifest_records_grid_cells_and_a_runnable_command(finished):
+    path, study_dir = finished
+    man = json.loads((study_dir / "manifest.json").read_text())
+    assert man["command"] == f"python -m roser_lib sweep {path}"
+    assert man["grid"]["presets"] == ["sac"] and man["grid"]["seeds"] == [0, 1] and man["grid"]["steps"] == 120
+    assert man["overrides"] == {"agent.warmup_steps": 100, "run.total_agent_steps": 120}
+    (cell,) = man["cells"]
+    assert cell["status"] == "done" and cell["seeds"] == [0, 1] and cell["dir"] == "cells/sac/gym_Pendulum-v1"
+    seed_man = json.loads((study_dir / "cells/sac/gym_Pendulum-v1/seed0/manifest.json").read_text())
+    assert cell["git_commit"] == seed_man["git_commit"] and cell["versions"] == seed_man["versions"]
+    assert cell["hardware"] == seed_man["hardware"] and cell["wall_time_s"] > 0
+    assert [r["seed"] for r in man["runs"]] == [0, 1] and len(man["collections"]) == 1
+
+
+def test_collecting_again_keeps_provenance_and_appends_a_collection(finished):
+    path, study_dir = finished
+    before = json.loads((study_dir / "manifest.json").read_text())
+    results = (study_dir / "results.csv").read_text()
+    seed_manifest = study_dir / "cells/sac/gym_Pendulum-v1/seed0/manifest.json"
+    stamp = seed_manifest.stat().st_mtime_ns
+    # a plain rerun trains nothing (the cell is finished) and only collects
+    assert sweep_main([str(path), "--root", str(study_dir.parent)]) == 0
+    assert sweep_main([str(path), "--root", str(study_dir.parent), "--collect-only"]) == 0
+    after = json.loads((study_dir / "manifest.json").read_text())
+    assert seed_manifest.stat().st_mtime_ns == stamp and (study_dir / "results.csv").read_text() == results
+    assert after["cells"] == before["cells"] and after["created"] == before["created"]
+    assert after["git_commit"] == before["git_commit"]
+    assert after["collections"][:1] == before["collections"] and len(after["collections"]) == 3
+    assert after["collections"][-1]["cells_added"] == [] and "--collect-only" in after["collections"][-1]["command"]
+
+
+def test_damaged_or_stale_runs_stop_the_sweep_naming_the_file(finished, tmp_path, capsys):
+    path, study_dir = finished
+    copy = tmp_path / "tiny"
+    shutil.copytree(study_dir, copy)
+    root = ["--root", str(tmp_path)]
+    # another config (a changed override) must not mix with the finished cell
+    assert sweep_main([str(path), *root, "--set", "agent.batch_size=8", "--collect-only"]) == 2
+    log = copy / "cells/sac/gym_Pendulum-v1/seed1/log.csv"
+    lines = log.read_text().splitlines()
+    log.write_text("\n".join(lines[: len(lines) // 2]) + "\n")  # truncated, as by a crash mid-copy
+    assert sweep_main([str(path), *root, "--collect-only"]) == 2
+    err = capsys.readouterr().err
+    assert str(log) in err and "truncated" in err
+    shutil.copy(study_dir / "cells/sac/gym_Pendulum-v1/seed1/log.csv", log)
+    manifest = copy / "cells/sac/gym_Pendulum-v1/seed0/manifest.json"
+    manifest.write_text(manifest.read_text()[:40])
+    assert sweep_main([str(path), *root]) == 2
+    err = capsys.readouterr().err
+    assert str(manifest) in err and "not valid JSON" in err and "nothing was started" in err
+
+
+def test_a_failing_cell_is_recorded_the_others_go_on_and_a_rerun_resubmits_it(tmp_path, capsys):
+    """Through submitit's local executor: the submission path the Slurm backend uses."""
+    pytest.importorskip("submitit")
+    path = study_file(tmp_path, "fail", presets=("sac", "sac+os"), seeds=(0,))
+    # a damaged cell: its training raises on resume (the single-seed trainer resumes from the seed
+    # folder, the seed-vectorised one from the cell folder: damage both)
+    cell = tmp_path / "root/fail/cells/sac+os/gym_Pendulum-v1"
+    bad = [cell / "checkpoint.pt", cell / "seed0" / "checkpoint.pt"]
+    bad[1].parent.mkdir(parents=True)
+    for file in bad:
+        file.write_bytes(b"not a checkpoint")
+    assert sweep_main([str(path), "--root", str(tmp_path / "root"), "--backend", "submitit-local", "-j", "2"]) == 1
+    assert "FAILED sac+os on gym:Pendulum-v1" in capsys.readouterr().err
+    error = (tmp_path / "root/fail/cells/sac+os/gym_Pendulum-v1/error.txt").read_text()
+    assert error.startswith("cell sac+os on gym:Pendulum-v1") and "Traceback" in error and "checkpoint.pt" in error
+    man = json.loads((tmp_path / "root/fail/manifest.json").read_text())
+    assert [(c["exp_name"], c["status"]) for c in man["cells"]] == [("sac", "done"), ("sac+os", "failed")]
+    assert set(pd.read_csv(tmp_path / "root/fail/results.csv").exp_name) == {"sac"}  # finished cells only
+    assert list((tmp_path / "root/fail/.submitit").iterdir())  # the jobs went through submitit
+    sac_manifest = tmp_path / "root/fail/cells/sac/gym_Pendulum-v1/seed0/manifest.json"
+    stamp = sac_manifest.stat().st_mtime_ns
+    for file in bad:
+        file.unlink()
+    assert sweep_main([str(path), "--root", str(tmp_path / "root"), "--backend", "submitit-local"]) == 0
+    assert "1 to run" in capsys.readouterr().err and sac_manifest.stat().st_mtime_ns == stamp  # only the unfinished cell
+    assert not (tmp_path / "root/fail/cells/sac+os/gym_Pendulum-v1/error.txt").exists()
+    man = json.loads((tmp_path / "root/fail/manifest.json").read_text())
+    assert man["collections"][-1]["cells_added"] == ["sac+os|gym:Pendulum-v1"]
+
+
+def test_a_local_process_pool_trains_cells_in_parallel(tmp_path):
+    path = study_file(tmp_path, "pool", presets=("sac", "sac+os"), seeds=(0,))
+    assert sweep_main([str(path), "--root", str(tmp_path / "root"), "-j", "2"]) == 0
+    hosts = [json.loads((tmp_path / f"root/pool/cells/{p}/gym_Pendulum-v1/cell.json").read_text())["backend"]
+             for p in ("sac", "sac+os")]
+    assert hosts == ["local", "local"]
+    assert set(pd.read_csv(tmp_path / "root/pool/results.csv").exp_name) == {"sac", "sac+os"}
+
+
+def test_bad_study_files_and_names_fail_before_any_cell_starts(tmp_path, capsys):
+    (tmp_path / "bad.toml").write_text('name = "x"\nscale = "smoke"\npresets = ["sac"]\nenvs = ["gym:Pendulum-v1"]\n'
+                                       'seeds = [0]\nsteeps = 3\n')
+    with pytest.raises(ValueError, match=r"bad.toml: unknown keys \['steeps'\].*optional: steps"):
+        load_study(tmp_path / "bad.toml")
+    with pytest.raises(ValueError, match="missing keys"):
+        (tmp_path / "m.toml").write_text('name = "x"\n')
+        load_study(tmp_path / "m.toml")
+    with pytest.raises(ValueError, match="lists a value twice"):
+        Study("x", "smoke", ("sac",), (ENV,), (0, 0))
+    root = ["--root", str(tmp_path / "root")]
+    typo = study_file(tmp_path, "typo", presets=("sac", "sac+oss"))
+    assert sweep_main([str(typo), *root]) == 2  # unknown preset, named with its close match
+    env = tmp_path / "env.toml"
+    env.write_text(typo.read_text().replace("sac+oss", "sac+os").replace(ENV, "gym:Pendulumm-v1"))
+    assert sweep_main([str(env), *root]) == 2 and "Pendulumm" in capsys.readouterr().err
+    assert not (tmp_path / "root").exists()  # nothing was started
+
+
+def test_nested_override_tables_and_aliases(tmp_path, monkeypatch):
+    path = study_file(tmp_path, "nested", presets=("sac+os+rstar", "sac+os+rstar+uniform"))
+    path.write_text(path.read_text().replace('[overrides]\n"agent.warmup_steps" = 100', "[overrides.agent]\nwarmup_steps = 100"))
+    study = load_study(path)
+    assert study.overrides == {"agent.warmup_steps": 100}
+    aliases = {"sac+os+rstar+uniform": "sac+os+rstar"}
+    monkeypatch.setattr(config_module, "canonical_preset", lambda name: aliases.get(name, name), raising=False)
+    assert [c.preset for c in study.cells()] == ["sac+os+rstar"]  # trained once
+    assert study.grid()["aliases"] == aliases
+
+
+def test_slurm_parameters_and_a_locked_cell(tmp_path):
+    assert submitit_parameters({"partition": "gpu", "slurm_qos": "high", "mem_gb": 8}) == {
+        "timeout_min": 1440, "slurm_partition": "gpu", "slurm_qos": "high", "mem_gb": 8}
+    study = Study("locked", "smoke", ("sac",), (ENV,), (0,), 120)
+    (cell,) = study.cells()
+    with RunLock(cell.dir(tmp_path)):  # another worker (here: this process) holds the cell
+        result = run_cell(CellJob(cell, str(tmp_path), "local"))
+    assert result["status"] == "locked" and "locked by process" in result["message"]
+    assert not (cell.dir(tmp_path) / "error.txt").exists()
+
+
+def test_progress_counts_agent_steps_of_all_cells(finished, tmp_path):
+    _, study_dir = finished
+    assert _last_logged_step(study_dir / "cells/sac/gym_Pendulum-v1/seed0/log.csv") == 120
+    assert _last_logged_step(tmp_path / "missing.csv") == 0
+    study = Study("tiny", "smoke", ("sac", "sac+os"), (ENV,), (0, 1), 120, {"agent.warmup_steps": 100})
+    cells = study.cells()
+    with StudyProgress(cells, study_dir, done=set(), interval_s=60) as progress:
+        assert progress.total == 2 * 2 * 120
+        assert progress.n == 2 * 120  # the finished sac cell's seeds, read from their files
+        progress.cell_result(cells[1], {"status": "failed"})
+        assert progress.n == progress.total and progress.failed == {cells[1].label}
