@@ -206,7 +206,11 @@ def _submitit_executor(backend: str, folder: Path, params: dict):
     except ImportError:
         raise ImportError(f"--backend {backend} needs submitit: pip install 'roser_lib[cluster]' "
                           "(or pip install submitit)") from None
-    executor = submitit.AutoExecutor(folder=folder, cluster="local" if backend == "submitit-local" else "slurm")
+    try:
+        executor = submitit.AutoExecutor(folder=folder, cluster="local" if backend == "submitit-local" else "slurm")
+    except RuntimeError as err:  # submitit found no srun/sbatch
+        raise ValueError(f"--backend {backend}: {err} (run on a Slurm login node, or use --backend local "
+                         "or submitit-local)") from None
     converted = submitit_parameters(params)
     if backend == "submitit-local":  # the local executor ignores Slurm's names; do not warn about them
         converted = {k: v for k, v in converted.items() if not k.startswith("slurm_")}

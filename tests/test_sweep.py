@@ -212,3 +212,13 @@ def test_the_seed_vectorised_cell_writes_the_same_folders_as_a_loop_of_single_ru
         loop, vec = (pd.read_csv(root / run / "log.csv") for root in (tmp_path / "tiny", study_dir))
         pd.testing.assert_frame_equal(loop[["exp_name", "env_name", "seed", "metric", "agent_step"]],
                                       vec[["exp_name", "env_name", "seed", "metric", "agent_step"]])
+
+
+def test_the_slurm_backend_off_a_cluster_says_so_before_any_cell_starts(tmp_path, capsys):
+    pytest.importorskip("submitit")
+    if shutil.which("srun"):
+        pytest.skip("this machine is a Slurm node")
+    path = study_file(tmp_path, "slurm", seeds=(0,))
+    assert sweep_main([str(path), "--root", str(tmp_path / "root"), "--backend", "slurm", "--slurm", "partition=x"]) == 2
+    assert "Slurm login node" in capsys.readouterr().err
+    assert not (tmp_path / "root" / "slurm" / "cells").exists()
