@@ -142,14 +142,15 @@ def _last_logged_step(log_path: Path) -> int:
 class StudyProgress:
     """One tqdm bar over every agent step of the study; a thread polls the seeds' log.csv files."""
 
-    def __init__(self, cells: list[Cell], study_dir: Path, done: set[str], interval_s: float = 2.0):
+    def __init__(self, cells: list[Cell], study_dir: Path, done: set[str], interval_s: float = 2.0,
+                 desc: str = "study"):
         self.cells, self.study_dir, self.interval_s = cells, Path(study_dir), interval_s
         self.done = set(done)
         self.failed: set[str] = set()
         self.steps = {c.label: len(c.seeds) * c.configs[0].run.total_agent_steps for c in cells}
         self.total = sum(self.steps.values())
         self.n = sum(self.steps[c.label] for c in cells if c.label in self.done)  # kept here: a disabled bar counts nothing
-        self.bar = tqdm(total=self.total, initial=self.n, desc="study", unit="step",
+        self.bar = tqdm(total=self.total, initial=self.n, desc=desc, unit="step",
                         disable=progress_disabled(), mininterval=1.0, smoothing=0.05)
         self._stop = threading.Event()
         self._lock = threading.Lock()

@@ -67,7 +67,7 @@ def run_study(study: Study, root: str | Path | None = None, backend: str = "loca
         jobs = [CellJob(cell, str(study_dir), backend) for cell in todo]
         print(f"study {study.name}: {len(done)} of {len(done) + len(todo)} cells finished, "
               f"{len(jobs)} to run on {backend}" + (f" (-j {workers})" if backend != "slurm" else ""), file=sys.stderr)
-        with StudyProgress(done + todo, study_dir, {c.label for c in done}) as progress:
+        with StudyProgress(done + todo, study_dir, {c.label for c in done}, desc=f"study {study.name}") as progress:
             results = execute(jobs, backend, workers, {**study.slurm, **(slurm or {})}, study_dir / ".submitit",
                               on_result=progress.cell_result, wait_for_jobs=wait_for_jobs)
         if not wait_for_jobs:

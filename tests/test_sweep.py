@@ -158,15 +158,16 @@ def test_bad_study_files_and_names_fail_before_any_cell_starts(tmp_path, capsys)
     assert not (tmp_path / "root").exists()  # nothing was started
 
 
-def test_nested_override_tables_and_aliases(tmp_path, monkeypatch):
+def test_nested_override_tables_and_aliases(tmp_path):
     path = study_file(tmp_path, "nested", presets=("sac+os+rstar", "sac+os+rstar+uniform"))
     path.write_text(path.read_text().replace('[overrides]\n"agent.warmup_steps" = 100', "[overrides.agent]\nwarmup_steps = 100"))
     study = load_study(path)
     assert study.overrides == {"agent.warmup_steps": 100}
-    aliases = {"sac+os+rstar+uniform": "sac+os+rstar"}
-    monkeypatch.setattr(config_module, "canonical_preset", lambda name: aliases.get(name, name), raising=False)
-    assert [c.preset for c in study.cells()] == ["sac+os+rstar"]  # trained once
-    assert study.grid()["aliases"] == aliases
+    assert [c.preset for c in study.cells()] == ["sac+os+rstar"]  # an alias of a listed preset: trained once
+    assert study.grid()["aliases"] == {"sac+os+rstar+uniform": "sac+os+rstar"}
+    alone = Study("alone", "smoke", ("sac+os+rstar+relo",), (ENV,), (0,))  # an alias alone is trained
+    assert [c.preset for c in alone.cells()] == ["sac+os+rstar+relo"]
+    assert alone.cells()[0].configs[0] == config_module.preset("roser(p)", "smoke", env=ENV, seed=0)
 
 
 def test_slurm_parameters_and_a_locked_cell(tmp_path):
