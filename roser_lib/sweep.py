@@ -68,8 +68,16 @@ def run_study(study: Study, root: str | Path | None = None, backend: str = "loca
         print(f"study {study.name}: {len(done)} of {len(done) + len(todo)} cells finished, "
               f"{len(jobs)} to run on {backend}" + (f" (-j {workers})" if backend != "slurm" else ""), file=sys.stderr)
         with StudyProgress(done + todo, study_dir, {c.label for c in done}, desc=f"study {study.name}") as progress:
+            def on_result(cell, result):
+                progress.cell_result(cell, result)
+                if result["status"] == "done":  # keep results.csv current: a killed sweep loses no finished cell
+                    try:
+                        collect(study, study_dir, command=command, collection_command=collection_command or command)
+                    except ValueError as err:  # the final collection below raises it with the file named
+                        print(f"warning: collection after {cell.label} failed: {err}", file=sys.stderr)
+
             results = execute(jobs, backend, workers, {**study.slurm, **(slurm or {})}, study_dir / ".submitit",
-                              on_result=progress.cell_result, wait_for_jobs=wait_for_jobs)
+                              on_result=on_result, wait_for_jobs=wait_for_jobs)
         if not wait_for_jobs:
             for r in results:
                 print(f"submitted {r['cell']}: job {r['job_id']}", file=sys.stderr)

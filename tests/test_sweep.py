@@ -59,7 +59,9 @@ def test_the_manifest_records_grid_cells_and_a_runnable_command(finished):
     seed_man = json.loads((study_dir / "cells/sac/gym_Pendulum-v1/seed0/manifest.json").read_text())
     assert cell["git_commit"] == seed_man["git_commit"] and cell["versions"] == seed_man["versions"]
     assert cell["hardware"] == seed_man["hardware"] and cell["wall_time_s"] > 0
-    assert [r["seed"] for r in man["runs"]] == [0, 1] and len(man["collections"]) == 1
+    assert [r["seed"] for r in man["runs"]] == [0, 1]
+    # collected after the cell finished (results.csv stays current), then once more at the end
+    assert [c["cells_added"] for c in man["collections"]] == [["sac|gym:Pendulum-v1"], []]
 
 
 def test_collecting_again_keeps_provenance_and_appends_a_collection(finished):
@@ -75,7 +77,7 @@ def test_collecting_again_keeps_provenance_and_appends_a_collection(finished):
     assert seed_manifest.stat().st_mtime_ns == stamp and (study_dir / "results.csv").read_text() == results
     assert after["cells"] == before["cells"] and after["created"] == before["created"]
     assert after["git_commit"] == before["git_commit"]
-    assert after["collections"][:1] == before["collections"] and len(after["collections"]) == 3
+    assert after["collections"][:2] == before["collections"] and len(after["collections"]) == 4
     assert after["collections"][-1]["cells_added"] == [] and "--collect-only" in after["collections"][-1]["command"]
 
 
@@ -127,7 +129,7 @@ def test_a_failing_cell_is_recorded_the_others_go_on_and_a_rerun_resubmits_it(tm
     assert "1 to run" in capsys.readouterr().err and sac_manifest.stat().st_mtime_ns == stamp  # only the unfinished cell
     assert not (tmp_path / "root/fail/cells/sac+os/gym_Pendulum-v1/error.txt").exists()
     man = json.loads((tmp_path / "root/fail/manifest.json").read_text())
-    assert man["collections"][-1]["cells_added"] == ["sac+os|gym:Pendulum-v1"]
+    assert [c["cells_added"] for c in man["collections"]] == [["sac|gym:Pendulum-v1"], [], ["sac+os|gym:Pendulum-v1"], []]
 
 
 def test_a_local_process_pool_trains_cells_in_parallel(tmp_path):
