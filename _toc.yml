@@ -19,6 +19,21 @@ parts:
     chapters:
       - file: notebooks/06_our_runs
       - file: notebooks/07_evidence
+  - caption: Instructor guide
+    chapters:
+      - file: book/instructor/index
+        sections:
+          - file: book/instructor/assignments
+          - file: book/instructor/teaching
+  - caption: Reference
+    chapters:
+      - file: book/glossary
+      - file: book/pseudocode
+      - file: notebooks/A1_hyperparameters
+      - file: notebooks/A2_environments
+      - file: book/metrics
+      - file: notebooks/A3_explorers
+      - file: book/api
   - caption: Back matter
     chapters:
       - file: book/execution

@@ -94,11 +94,14 @@ def measured_cost(label: str) -> str:
     parts = []
     for mode in MODES:
         value = entry.get(mode)
+        note = " (extrapolated)" if isinstance(value, dict) and value.get("extrapolated") else ""
         if isinstance(value, dict):
             value = value.get("cpu_minutes")
         if isinstance(value, (int, float)):
-            parts.append(f"{value:.2g} CPU min at `{mode}`")
-    if not parts:
+            parts.append(f"{value:.2g} CPU min at `{mode}`{note}")
+        else:
+            parts.append(f"`{mode}` not measured yet")
+    if all(p.endswith("not measured yet") for p in parts):
         return "not measured yet (run `python bench/exercises.py`)"
     machine = data.get("hardware", {}).get("cpu") if isinstance(data.get("hardware"), dict) else None
     return ", ".join(parts) + (f" (measured on {machine})" if machine else "")
