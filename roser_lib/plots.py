@@ -70,12 +70,22 @@ def _boot_text(df_or_dict) -> str:
     return text + (f" {note}." if note else "")
 
 
-def learning_curves(results: pd.DataFrame, metric: str = "eval_return", step: str = "env_step",
-                    reps: int | None = None, seed: int = 0, envs=None, ylabel: str | None = None):
-    """Mean over seeds per method with 95% bootstrap CI shading; one panel per env."""
+def learning_curves(results: pd.DataFrame | None, metric: str = "eval_return",
+                    step: str = "env_step", reps: int | None = None, seed: int = 0, envs=None,
+                    ylabel: str | None = None, ci: pd.DataFrame | None = None, methods=None):
+    """Mean over seeds per method with 95% bootstrap CI shading; one panel per env.
+
+    ``ci``: rows of ``stats.curve_intervals`` computed once (then ``results`` may be None), so
+    several figures of method subsets (``methods``) share one bootstrap.
+    """
     set_style()
-    reps = stats.default_reps(reps)
-    ci = stats.curve_intervals(results, metric, step=step, reps=reps, seed=seed)
+    if ci is None:
+        reps = stats.default_reps(reps)
+        ci = stats.curve_intervals(results, metric, step=step, reps=reps, seed=seed)
+    else:
+        reps = int(ci["reps"].iloc[0])
+    if methods is not None:
+        ci = ci[ci["exp_name"].isin(list(methods))]
     envs = list(envs) if envs is not None else list(dict.fromkeys(ci["env_name"]))
     fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 3.6), squeeze=False)
     for ax, env in zip(axes[0], envs):
@@ -298,5 +308,68 @@ def before_after_plot(printed: pd.DataFrame, normalised: pd.DataFrame,
     if title:
         fig.suptitle(title, y=1.08)
     _footer(fig, "Right: " + _boot_text(normalised[normalised["aggregate"].isin(aggs)]))
+    fig.tight_layout()
+    return fig
+
+
+def task_dots_plot(scores: dict, tasks, ylabel: str = "score", title: str | None = None):
+    """Every run as a dot, per task and method, with the mean over seeds as a black tick.
+
+    ``scores``: rliable format ``{method: array (runs, tasks)}``. One panel per task, because an
+    aggregate over tasks can hide a method that fails on one of them.
+    """
+    set_style()
+    tasks, methods = list(tasks), list(scores)
+    fig, axes = plt.subplots(1, len(tasks), figsize=(0.55 * len(methods) * len(tasks) + 2, 3.8),
+                             squeeze=False, sharey=True)
+    for j, (ax, task) in enumerate(zip(axes[0], tasks)):
+        for i, m in enumerate(methods):
+            y = np.asarray(scores[m], float)[:, j]
+            x = i + np.linspace(-0.18, 0.18, len(y)) if len(y) > 1 else np.full(1, float(i))
+            ax.scatter(x, y, s=16, color=method_color(m), zorder=3, gid=f"dots:{task}:{m}")
+            ax.plot([i - 0.3, i + 0.3], [y.mean()] * 2, color="k", lw=1.5, gid=f"mean:{task}:{m}")
+        ax.set_xticks(range(len(methods)), methods, rotation=60, ha="right", fontsize="small")
+        ax.set_title(task)
+        if j == 0:
+            ax.set_ylabel(ylabel)
+    if title:
+        fig.suptitle(title)
+    n = {np.asarray(a).shape[0] for a in scores.values()}
+    _footer(fig, f"Dots: one run (seed) each ({', '.join(map(str, sorted(n)))} per method and "
+                 "task); black tick: mean over seeds.")
+    fig.tight_layout()
+    return fig
+
+
+def corner_matrix_plot(cells: pd.DataFrame, row: str, col: str, interaction: dict,
+                       title: str | None = None, value_label: str = "IQM (score / 1000)"):
+    """A 2x2 lattice face: the score of each corner (IQM with its CI) and the interaction
+    I = S(A+B) - S(A) - S(B) + S(base) with its CI in the title line.
+
+    ``cells``: one row per corner with ``row``/``col`` labels, ``label`` (method name),
+    ``estimate``, ``ci_low``, ``ci_high``, ``reps``. ``interaction``: estimate, ci_low, ci_high.
+    """
+    set_style()
+    rows, cols = sorted(dict.fromkeys(cells[row]), reverse=True), sorted(dict.fromkeys(cells[col]),
+                                                                         reverse=True)
+    grid = cells.pivot(index=row, columns=col, values="estimate").loc[rows, cols]
+    fig, ax = plt.subplots(figsize=(2.2 * len(cols) + 2.4, 1.3 * len(rows) + 1.8))
+    im = ax.imshow(grid.to_numpy(float), cmap="viridis", aspect="auto")
+    fig.colorbar(im, ax=ax, label=value_label)
+    for _, r in cells.iterrows():
+        i, j = rows.index(r[row]), cols.index(r[col])
+        ax.text(j, i, f"{r['label']}\n{r['estimate']:.3f}\n[{r['ci_low']:.3f}, {r['ci_high']:.3f}]",
+                ha="center", va="center", fontsize="small", gid=f"corner:{i},{j}",
+                bbox=dict(boxstyle="round", fc="white", alpha=0.75, lw=0))
+    ax.set_xticks(range(len(cols)), cols)
+    ax.set_yticks(range(len(rows)), rows)
+    ax.grid(False)
+    lo, hi = interaction["ci_low"], interaction["ci_high"]
+    sig = "CI excludes 0" if lo > 0 or hi < 0 else "CI includes 0"
+    ax.set_title((title + "\n" if title else "")
+                 + f"interaction I = {interaction['estimate']:+.3f} [{lo:+.3f}, {hi:+.3f}] ({sig})",
+                 gid="interaction")
+    _footer(fig, "Cells: IQM over runs of each corner; I = S(A+B) - S(A) - S(B) + S(base) > 0 "
+                 "means super-additive. " + _boot_text(cells))
     fig.tight_layout()
     return fig

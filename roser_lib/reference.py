@@ -113,10 +113,12 @@ def reference_table(tasks=None, env_steps=(50_000, 100_000), tolerance: float = 
     return pd.DataFrame(rows)
 
 
-def main() -> None:
-    """``python -m roser_lib.reference``: print the table the study README quotes."""
+def main(argv=None) -> None:
+    """``python -m roser_lib.reference [TASK ...]``: print the table the study README quotes."""
+    import sys
+    tasks = list(sys.argv[1:] if argv is None else argv) or None
     with pd.option_context("display.width", 200, "display.max_colwidth", 80):
-        print(reference_table().round(3).to_string(index=False))
+        print(reference_table(tasks).round(3).to_string(index=False))
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,7 @@ SCOPES = ("all", "locomotion", "manipulation")
 SINGLES = {"R": "SAC+R", "OS": "SAC+OS", "ER": "SAC+ER"}
 STACK = frozenset({"OS", "R", "ER"})
 PAIRS = [("ROSER", "Naive Stack"), ("ROSER", "SAC"), ("Naive Stack", "SAC")]
+STUDY_REPORTS = ("cpu-dmc",)  # studies whose findings roser_lib.findings reports
 
 
 def _scores(normalised: bool, scope: str):
@@ -66,6 +68,35 @@ def analysis_interactions() -> pd.DataFrame:
     df["text_matches_table"] = (np.isclose(df.delta_in_sac, df.stated_delta_in_sac)
                                 & np.isclose(df.delta_in_roser, df.stated_delta_in_roser))
     return df
+
+
+def u2p_reversal_table() -> pd.DataFrame:
+    """The U2P reversal under each of the two values tab_analysis prints for full ROSER.
+
+    tab_analysis prints the full ROSER configuration twice: in the R★ column (Representation
+    group) and in the ER(U2P) column (Experience Replay group), with different values. The
+    paper's claim "U2P hurts SAC but helps ROSER" is the ER(U2P) column minus ROSER's ER(P) cell;
+    with the R★ column's value instead, U2P no longer helps inside ROSER. One row per value;
+    every number is read from ``data/paper/synergy_analysis.csv``.
+    """
+    t = paper.synergy_analysis().set_index(["framework", "variant"])["iqm"]
+    sac_u2p, sac_p = t[("Vanilla SAC", "ER(U2P)")], t[("Vanilla SAC", "ER(P)")]
+    roser_p = t[("ROSER", "ER(P)")]
+    rows = []
+    for cell, label in [("R★", "R★ column (Representation group)"),
+                        ("ER(U2P)", "ER(U2P) column (Experience Replay group)")]:
+        full = t[("ROSER", cell)]
+        d_roser, d_sac = full - roser_p, sac_u2p - sac_p
+        helps = bool(d_roser > 0)
+        words = (f"U2P still helps inside ROSER ({d_roser:+.3f}); the reversal holds"
+                 if helps else
+                 f"U2P does not help inside ROSER ({d_roser:+.3f}); it only hurts less than in "
+                 f"SAC ({d_sac:+.3f}), so 'U2P helps ROSER' does not hold")
+        rows.append(dict(roser_value_from=label, roser_full=full, roser_er_p=roser_p,
+                         delta_in_roser=d_roser, sac_er_u2p=sac_u2p, sac_er_p=sac_p,
+                         delta_in_sac=d_sac, interaction=d_roser - d_sac,
+                         u2p_helps_in_roser=helps, in_words=words))
+    return pd.DataFrame(rows)
 
 
 def roser_vs_naive_gains(reps: int, seed: int = 0) -> pd.DataFrame:
@@ -141,6 +172,7 @@ def reanalyse_paper(reps: int | None = None, seed: int = 0) -> dict:
     except ValueError as err:
         res["os_r"] = dict(computable=False, reason=str(err))
     res["analysis"] = analysis_interactions()
+    res["u2p_reversal"] = u2p_reversal_table()
     res["gains"] = roser_vs_naive_gains(reps, seed)
     res["poi"] = stats.probability_of_improvement(s_all, PAIRS, reps=reps, seed=seed)
     res["profile"] = stats.performance_profile(s_all, taus=np.linspace(0, 1, 51), reps=reps,
@@ -225,6 +257,11 @@ def statements(res: dict) -> list[str]:
                    "paper's CIs; per-seed data unpublished)"
                    + ("; the text's deltas match the table." if r.text_matches_table
                       else "; the text's deltas do NOT match the table."))
+    u = res["u2p_reversal"]
+    out.append("tab_analysis prints full ROSER twice (" + " and ".join(
+        f"{r.roser_full:.3f} in the {r.roser_value_from}" for r in u.itertuples())
+        + "): " + "; ".join(f"with {r.roser_full:.3f}, {r.in_words} (interaction "
+                            f"{r.interaction:+.3f})" for r in u.itertuples()) + ".")
     out.append(f"The abstract's ~{m['abstract_gain_pct']:.2f}% gain over the naive stack: "
                + ("reproduced by " + ", ".join(f"{r['source']} {r['aggregate']} ({r['scope']})"
                                                  for _, r in exact.iterrows())
@@ -262,6 +299,8 @@ def format_report(res: dict) -> str:
                                  "ci_high", "significant"]]),
         ("tab_analysis 2x2 interactions (from the table's values)",
          res["analysis"].drop(columns=["interval"])),
+        ("U2P reversal under each of the two printed values of full ROSER (0.657 vs 0.713 in "
+         "tab_analysis)", res["u2p_reversal"]),
         (f"ROSER vs Naive Stack gain under each aggregate (abstract: {m['abstract_gain_pct']:.2f}%)", g),
         ("Probability of improvement (task bootstrap)", res["poi"]),
     ]
@@ -316,10 +355,16 @@ def write_figures(res: dict, out: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m roser_lib report paper [--out DIR] [--reps N] [--seed S]``."""
+    """``python -m roser_lib report paper [--out DIR] [--reps N] [--seed S]``;
+    ``report cpu-dmc [...]``: the study's findings (``roser_lib.findings.main``)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in STUDY_REPORTS:
+        from roser_lib import findings
+        return findings.main(argv[1:])
     ap = argparse.ArgumentParser(prog="python -m roser_lib report",
-                                 description="Re-analyse the paper's published tables.")
-    ap.add_argument("what", choices=["paper"], help="what to report on")
+                                 description="Re-analyse the paper's published tables, or report "
+                                             "a study's findings (report cpu-dmc --help).")
+    ap.add_argument("what", choices=["paper", *STUDY_REPORTS], help="what to report on")
     ap.add_argument("--out", default="figures/report_paper", help="folder for figures and tables")
     ap.add_argument("--reps", type=int, default=None,
                     help="bootstrap resamples (default per ROSER_MODE: smoke 200, book 2000, "
@@ -331,9 +376,9 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     paths = write_figures(res, out)
     for key in ("printed_vs_recomputed", "normalised", "single_components", "deltas",
-                "superadditivity", "analysis", "gains", "poi"):
+                "superadditivity", "analysis", "u2p_reversal", "gains", "poi"):
         res[key].to_csv(out / f"{key}.csv", index=False)
-    command = "python -m roser_lib report " + " ".join(argv if argv is not None else ["paper"])
+    command = "python -m roser_lib report " + " ".join(argv)
     try:
         from roser_lib.provenance import manifest
         info = manifest(command=command)

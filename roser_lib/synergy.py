@@ -76,12 +76,29 @@ def default_players(lat: dict) -> frozenset:
     return players
 
 
+def fast_aggregate(aggregate: str, arrays) -> "callable":
+    """rliable's aggregate for one (runs, tasks) array, as the vectorised formula of
+    ``stats.VECTORISED`` (scipy's trim_mean wrapper costs ~5 ms a call, x methods x reps in a
+    runs bootstrap). Checked against rliable's own function on every array given."""
+    ref, vec = stats.aggregate_func(aggregate), stats.VECTORISED[aggregate]
+
+    def f(x):
+        return float(vec(np.asarray(x, float)[..., None])[0])
+
+    for a in arrays:
+        if not np.isclose(f(a), ref(a), rtol=1e-9, atol=1e-12):
+            raise AssertionError(f"vectorised {aggregate} {f(a)} != rliable's {ref(a)}")
+    return f
+
+
 def contrast(scores: dict, weights: dict, aggregate: str = "IQM", reps: int | None = None,
              seed: int = 0, bootstrap: str = "auto") -> dict:
     """sum_m w_m S(m) for methods m, with a 95% bootstrap CI (paired in task mode)."""
     names = stats._require(scores, list(weights))
     arrays, mode = stats.check_scores({m: scores[m] for m in names}, bootstrap)
     f, reps = stats.aggregate_func(aggregate), stats.default_reps(reps)
+    if mode == "runs":
+        f = fast_aggregate(aggregate, arrays.values())
     w = [float(weights[m]) for m in names]
     est, lo, hi = stats.bootstrap_statistic(
         [arrays[m] for m in names], lambda *xs: sum(wi * f(x) for wi, x in zip(w, xs)),

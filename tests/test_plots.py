@@ -193,3 +193,43 @@ def test_report_command_writes_figures(tmp_path, capsys):
     assert {"before_after.png", "aggregates.png", "profiles.png", "sign_map.png", "deltas.png",
             "superadditivity.png", "gains.png"} <= names
     assert (out / "manifest.json").is_file() and (out / "gains.csv").is_file()
+
+
+def test_learning_curves_from_precomputed_intervals_and_a_method_subset(tmp_path):
+    df = _curves()
+    ci = stats.curve_intervals(df, "eval_return", reps=REPS)
+    fig = plots.learning_curves(None, ci=ci, methods=["ROSER"])
+    _png(fig, tmp_path, "curves_subset")
+    labels = [ln.get_label() for ln in fig.axes[0].get_lines()]
+    assert labels == ["ROSER (95% bootstrap CI over 3 seeds)"]
+    assert f"{REPS} resamples" in _footer(fig)
+
+
+def test_task_dots_plot(tmp_path):
+    scores = {"SAC": np.array([[0.1, 0.5], [0.3, 0.7]]), "ROSER": np.array([[0.6, 0.9], [0.8, 1.0]])}
+    fig = plots.task_dots_plot(scores, ["t1", "t2"], ylabel="max return / 1000")
+    _png(fig, tmp_path, "dots")
+    ax = fig.axes[1]
+    assert ax.get_title() == "t2"
+    dots = next(c for c in ax.collections if c.get_gid() == "dots:t2:ROSER")
+    assert dots.get_offsets()[:, 1].tolist() == [0.9, 1.0]
+    mean = next(ln for ln in ax.get_lines() if ln.get_gid() == "mean:t2:SAC")
+    assert mean.get_ydata().tolist() == pytest.approx([0.6, 0.6])
+    assert "2 per method" in _footer(fig)
+
+
+def test_corner_matrix_plot(tmp_path):
+    cells = pd.DataFrame(dict(OS=["without OS", "with OS", "without OS", "with OS"],
+                              R=["without R", "without R", "with R", "with R"],
+                              label=["SAC", "SAC+OS", "SAC+R", "SAC+OS+R"],
+                              estimate=[0.2, 0.5, 0.1, 0.7], ci_low=[0.1, 0.4, 0.0, 0.6],
+                              ci_high=[0.3, 0.6, 0.2, 0.8], reps=REPS, bootstrap="runs", note=""))
+    fig = plots.corner_matrix_plot(cells, row="R", col="OS",
+                                   interaction=dict(estimate=0.3, ci_low=0.1, ci_high=0.5))
+    _png(fig, tmp_path, "corners")
+    ax = fig.axes[0]
+    # rows: "without R" on top, then "with R"; columns: "without OS", then "with OS"
+    assert np.allclose(ax.images[0].get_array(), [[0.2, 0.5], [0.1, 0.7]])
+    texts = {t.get_gid(): t.get_text() for t in ax.texts}
+    assert texts["corner:1,1"].startswith("SAC+OS+R\n0.700")
+    assert "+0.300 [+0.100, +0.500] (CI excludes 0)" in ax.get_title()
