@@ -85,26 +85,26 @@ def band_text(values: pd.Series, unit: str = "") -> str:
 def measured_cost(label: str) -> str:
     """The measured CPU minutes of an assignment per run mode, from ``bench/results/exercises.json``
     (written by ``bench/exercises.py``), or "not measured yet". Never a typed number."""
+    missing = "not measured yet (run `python bench/exercises.py`)"
     if not EXERCISE_COSTS.exists():
-        return "not measured yet (run `python bench/exercises.py`)"
+        return missing
     data = json.loads(EXERCISE_COSTS.read_text())
-    entry = data.get("assignments", data).get(label)
+    entry = data.get("assignments", {}).get(label)
     if not isinstance(entry, dict):
-        return "not measured yet (run `python bench/exercises.py`)"
+        return missing
     parts = []
     for mode in MODES:
         value = entry.get(mode)
-        note = " (extrapolated)" if isinstance(value, dict) and value.get("extrapolated") else ""
-        if isinstance(value, dict):
-            value = value.get("cpu_minutes")
-        if isinstance(value, (int, float)):
-            parts.append(f"{value:.2g} CPU min at `{mode}`{note}")
+        if isinstance(value, dict) and isinstance(value.get("cpu_minutes"), (int, float)):
+            note = " (extrapolated from `book`)" if value.get("extrapolated") else ""
+            parts.append(f"{value['cpu_minutes']:.2g} CPU min at `{mode}`{note}")
         else:
             parts.append(f"`{mode}` not measured yet")
-    if all(p.endswith("not measured yet") for p in parts):
-        return "not measured yet (run `python bench/exercises.py`)"
-    machine = data.get("hardware", {}).get("cpu") if isinstance(data.get("hardware"), dict) else None
-    return ", ".join(parts) + (f" (measured on {machine})" if machine else "")
+    if all("not measured" in p for p in parts):
+        return missing
+    cpus = data.get("hardware", {}).get("cpu_count") if isinstance(data.get("hardware"), dict) else None
+    return "; ".join(parts) + (f" (one torch thread on a {cpus}-CPU machine, `bench/results/exercises.json`)"
+                               if cpus else " (`bench/results/exercises.json`)")
 
 
 def write_summary(out_dir: Path, summary: dict[str, Any]) -> Path:

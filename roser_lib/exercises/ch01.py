@@ -62,6 +62,9 @@ def check_entropy_sign(wrong, right) -> CheckResult:
     return result(name, True, msg)
 
 
+ENTROPY_BUDGET = {"smoke": ("smoke", 400), "book": ("demo", 10_000), "full": ("demo", 10_000)}  # run mode -> (config scale, agent steps per arm)
+
+
 def run_entropy_sign(mode: str, out_dir: Path) -> dict:
     """The assignment's two arms at the scale of ``mode`` (book/full: the study's 10k-step demo runs,
     seed 0; smoke: 400 steps with a faster temperature, ``agent.temperature_lr=0.01`` in both arms,
@@ -69,7 +72,7 @@ def run_entropy_sign(mode: str, out_dir: Path) -> dict:
     from ..config import preset
     from ..trainer import train
 
-    scale, steps = {"smoke": ("smoke", 400), "book": ("demo", 10_000), "full": ("demo", 10_000)}[check_mode(mode)]
+    scale, steps = ENTROPY_BUDGET[check_mode(mode)]
     extra = {"agent.temperature_lr": 0.01} if mode == "smoke" else {}
     runs = {arm: train(preset("sac", scale, env=ENV, seed=0, total_agent_steps=steps,
                               **{ENTROPY_FIELD: sign * 0.5}, **extra), progress=False)
@@ -78,6 +81,10 @@ def run_entropy_sign(mode: str, out_dir: Path) -> dict:
                                   "entropy": last_value(r, "entropy"),
                                   "eval_return": last_value(r, "eval_return")} for arm, r in runs.items()})
     return runs
+
+
+run_entropy_sign.work = lambda mode: 2 * ENTROPY_BUDGET[mode][1]   # agent steps over all arms (bench/exercises.py)
+run_entropy_sign.work_unit = "agent steps"
 
 
 # ----------------------------------------------------------------------------- the TD target

@@ -55,15 +55,22 @@ def check_rsnorm_off(run_off, run_on) -> CheckResult:
     return result(name, True, msg)
 
 
+RSNORM_BUDGET = {"smoke": ("smoke", 300), "book": ("demo", 10_000), "full": ("demo", 10_000)}  # run mode -> (config scale, agent steps per arm)
+
+
 def run_rsnorm_off(mode: str, out_dir: Path) -> dict:
     from ..config import preset
     from ..trainer import train
 
-    scale, steps = {"smoke": ("smoke", 300), "book": ("demo", 10_000), "full": ("demo", 10_000)}[check_mode(mode)]
+    scale, steps = RSNORM_BUDGET[check_mode(mode)]
     runs = {arm: train(preset("sac+os", scale, env=ENV, seed=0, total_agent_steps=steps, **{"net.rsnorm": on}),
                        progress=False) for arm, on in (("run_off", False), ("run_on", True))}
     write_summary(out_dir, {arm: {"eval_return": last_value(r, "eval_return")} for arm, r in runs.items()})
     return runs
+
+
+run_rsnorm_off.work = lambda mode: 2 * RSNORM_BUDGET[mode][1]   # agent steps over all arms (bench/exercises.py)
+run_rsnorm_off.work_unit = "agent steps"
 
 
 # ----------------------------------------------------------------------------- what RSNorm sees

@@ -43,12 +43,15 @@ def check_zs_in_critic(base, plus, predicted_extra_critic_params: int) -> CheckR
                               f"{r_plus:.4g} with z_s in the critic vs {r_base:.4g} without (single runs)")
 
 
+ZS_BUDGET = {"smoke": ("smoke", 300), "book": ("demo", 5_000), "full": ("demo", 10_000)}  # run mode -> (config scale, agent steps per arm)
+
+
 def run_zs_in_critic(mode: str, out_dir: Path) -> dict:
     from ..config import preset
     from ..params import expected_counts
     from ..trainer import train
 
-    scale, steps = {"smoke": ("smoke", 300), "book": ("demo", 5_000), "full": ("demo", 10_000)}[check_mode(mode)]
+    scale, steps = ZS_BUDGET[check_mode(mode)]
     runs = {arm: train(preset("sac+os+rstar", scale, env=ENV, seed=0, total_agent_steps=steps,
                               **{"rep.bypass_zs_in_critic": on}), progress=False)
             for arm, on in (("base", False), ("plus", True))}
@@ -58,6 +61,10 @@ def run_zs_in_critic(mode: str, out_dir: Path) -> dict:
     write_summary(out_dir, {arm: {"eval_return": last_value(r, "eval_return"),
                                   "parameter_counts": r.agent.parameter_counts()} for arm, r in runs.items()})
     return {**runs, "predicted_extra_critic_params": predicted}
+
+
+run_zs_in_critic.work = lambda mode: 2 * ZS_BUDGET[mode][1]   # agent steps over all arms (bench/exercises.py)
+run_zs_in_critic.work_unit = "agent steps"
 
 
 # ----------------------------------------------------------------------------- the paper's dims

@@ -70,16 +70,23 @@ def check_replay_rules(runs: dict) -> CheckResult:
     return result(name, True, "; ".join(lines))
 
 
+RULES_BUDGET = {"smoke": ("smoke", 300), "book": ("demo", 5_000), "full": ("demo", 10_000)}  # run mode -> (config scale, agent steps per arm)
+
+
 def run_replay_rules(mode: str, out_dir: Path) -> dict:
     from ..config import preset
     from ..trainer import train
 
-    scale, steps = {"smoke": ("smoke", 300), "book": ("demo", 5_000), "full": ("demo", 10_000)}[check_mode(mode)]
+    scale, steps = RULES_BUDGET[check_mode(mode)]
     runs = {rule: train(preset(BASE, scale, env=ENV, seed=0, total_agent_steps=steps, rule=rule), progress=False)
             for rule in RULES}
     write_summary(out_dir, {rule: {"final_eval_return": float(metric_series(r, "eval_return").iloc[-1]),
                                    "wall_time_s": r.wall_time_s} for rule, r in runs.items()})
     return {"runs": runs}
+
+
+run_replay_rules.work = lambda mode: 5 * RULES_BUDGET[mode][1]   # agent steps over all arms (bench/exercises.py)
+run_replay_rules.work_unit = "agent steps"
 
 
 # ----------------------------------------------------------------------------- U2P schedule
