@@ -36,7 +36,7 @@ from tqdm.auto import tqdm
 
 from .locks import LockedError, RunLock
 from .provenance import atomic_write_text
-from .study import Cell, nonfinite_metrics, seed_state, write_cell_record
+from .study import Cell, nonfinite_metrics, read_json, seed_state, write_cell_record
 from .trainer import progress_disabled, train
 
 BACKENDS = ("local", "submitit-local", "slurm")
@@ -81,8 +81,8 @@ def _raise_unless_finished(cell: Cell, study_dir: Path) -> None:
         run_dir = cell.seed_dir(study_dir, seed)
         state = seed_state(run_dir, cfg)
         if state == "diverged" and (run_dir / "failed.json").exists():  # retrying would diverge again
-            problems.append(f"seed {seed} diverged: {(run_dir / 'failed.json').read_text().strip()} "
-                            f"(in {run_dir / 'failed.json'})")
+            problems.append(f"seed {seed} failed: {read_json(run_dir / 'failed.json').get('error', '?')} "
+                            f"(in {run_dir / 'failed.json'}; the same config fails the same way)")
         elif state == "diverged":
             problems.append(f"seed {seed} diverged: non-finite {', '.join(nonfinite_metrics(run_dir / 'log.csv'))} "
                             f"in {run_dir / 'log.csv'}")

@@ -216,6 +216,13 @@ def read_json(path: Path) -> dict:
         raise ValueError(f"{path} is not valid JSON ({err}); delete it (and rerun the cell) or restore it") from None
 
 
+def _config_hash(path: Path) -> str:
+    try:
+        return Config.from_dict(read_json(path)).hash()
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{path} is not a config of this roser_lib ({err})") from None
+
+
 def _last_agent_step(log_path: Path) -> int:
     frame = pd.read_csv(log_path, usecols=["agent_step"])
     return int(frame.agent_step.max()) if len(frame) else 0
@@ -237,8 +244,15 @@ def seed_state(run_dir: Path, cfg: Config) -> str:
     run_dir = Path(run_dir)
     man_path, log_path = run_dir / "manifest.json", run_dir / "log.csv"
     if not man_path.exists():
-        if (run_dir / "failed.json").exists():  # the trainer stopped it as diverged
+        failed, cfg_path = run_dir / "failed.json", run_dir / "config.json"
+        if failed.exists():  # the trainer stopped it as diverged
+            if read_json(failed).get("config_hash") != cfg.hash():
+                raise StaleRunError(f"{run_dir} holds a failed run of another config ({failed}); delete it to "
+                                    f"train the current config there")
             return "diverged"
+        if cfg_path.exists() and _config_hash(cfg_path) != cfg.hash():
+            raise StaleRunError(f"{run_dir} holds a started run of another config ({cfg_path}); delete it to "
+                                f"train the current config there")
         return "started" if run_dir.exists() and any(run_dir.iterdir()) else "absent"
     man = read_json(man_path)
     if man.get("config_hash") != cfg.hash():
@@ -308,7 +322,7 @@ def collect(study: Study, study_dir: Path, command: str, collection_command: str
             for seed, cfg in zip(cell.seeds, cell.configs):
                 run_dir = cell.seed_dir(study_dir, seed)
                 saved_cfg, frame = load_run(run_dir)
-                if saved_cfg != cfg:
+                if saved_cfg.hash() != cfg.hash():
                     raise StaleRunError(f"{run_dir / 'config.json'} differs from the study's config for this seed")
                 man = read_json(run_dir / "manifest.json")
                 seed_manifests.append(man)

@@ -47,7 +47,7 @@ def check_study(study_dir: Path) -> dict:
             run_dir = cell_dir / f"seed{seed}"
             assert seed_state(run_dir, expected) == "done", f"{run_dir} is not a finished run"  # hash, log length
             cfg, log = load_run(run_dir)
-            assert cfg == expected, f"{run_dir} was made by an older config: regenerate with {man['command']}"
+            assert cfg.hash() == expected.hash(), f"{run_dir} was made by an older config: regenerate with {man['command']}"
             assert cell["config_hashes"][str(seed)] == expected.hash()
             frames.append(log[LOG_COLUMNS])
             runs.append((cell["exp_name"], cell["env"], seed))

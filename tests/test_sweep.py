@@ -225,3 +225,36 @@ def test_the_slurm_backend_off_a_cluster_says_so_before_any_cell_starts(tmp_path
     assert sweep_main([str(path), "--root", str(tmp_path / "root"), "--backend", "slurm", "--slurm", "partition=x"]) == 2
     assert "Slurm login node" in capsys.readouterr().err
     assert not (tmp_path / "root" / "slurm" / "cells").exists()
+
+
+def test_started_or_failed_runs_of_another_config_stop_the_sweep(finished, tmp_path):
+    from roser_lib.study import StaleRunError, seed_state
+
+    path, study_dir = finished
+    cfg = load_study(path).cells()[0].configs[0]
+    run = tmp_path / "seed0"
+    run.mkdir()
+    shutil.copy(study_dir / "cells/sac/gym_Pendulum-v1/seed0/config.json", run / "config.json")
+    assert seed_state(run, cfg) == "started"
+    other = config_module.with_overrides(cfg, {"agent.batch_size": 8})
+    with pytest.raises(StaleRunError, match="started run of another config"):
+        seed_state(run, other)
+    (run / "failed.json").write_text(json.dumps({"config_hash": cfg.hash(), "error": "diverged at agent step 7"}))
+    assert seed_state(run, cfg) == "diverged"
+    with pytest.raises(StaleRunError, match="failed run of another config"):
+        seed_state(run, other)
+
+
+def test_a_cell_with_a_diverged_seed_fails_without_retraining_it(tmp_path):
+    study = Study("div", "smoke", ("sac",), (ENV,), (0,), 120)
+    (cell,) = study.cells()
+    run = cell.seed_dir(tmp_path, 0)
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(cell.configs[0].to_json())
+    (run / "failed.json").write_text(json.dumps({"config_hash": cell.configs[0].hash(),
+                                                 "error": "diverged at agent step 7: critic_loss=nan"}))
+    result = run_cell(CellJob(cell, str(tmp_path), "local"))
+    assert result["status"] == "failed" and "critic_loss=nan" in result["message"]
+    error = (cell.dir(tmp_path) / "error.txt").read_text()
+    assert error.startswith("cell sac on gym:Pendulum-v1") and "failed.json" in error
+    assert not (run / "log.csv").exists()  # nothing was retrained
