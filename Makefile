@@ -47,15 +47,17 @@ export PATH := $(BIN):$(PATH)
 
 say = @printf '\n==> %s\n' $(1)
 
-.PHONY: FORCE help venv book book-cached student test test-unit test-nbval test-book lab clean distclean
+.PHONY: FORCE help venv book book-cached student test test-unit test-nbval test-book test-built test-student browser-check lab clean distclean
 
 help:
 	@echo "ROSER course book -- targets (each prints what it runs):"
 	@echo "  make book     create/refresh .venv, execute every chapter (ROSER_MODE=book), build _build/html"
 	@echo "  make test     create/refresh .venv, then: pytest tests; every chapter under nbval (smoke);"
-	@echo "                a clean smoke-mode book build (_build/smoke/_build/html)"
+	@echo "                a clean smoke-mode book build (_build/smoke/_build/html) and its offline check;"
+	@echo "                the student edition in smoke mode, searched for solution text"
 	@echo "  make lab      JupyterLab + jupytext: notebooks/*.md open as notebooks"
-	@echo "  make student  student edition, solutions hidden (_build/student/_build/html)"
+	@echo "  make student  student edition: no solutions, sources or instructor guide (_build/student/_build/html)"
+	@echo "  make browser-check  headless Chromium opens every page of a built book (BROWSER_BOOK=$(BROWSER_BOOK))"
 	@echo "  make book-cached  incremental book build reusing the execution cache (authoring only)"
 	@echo "  make clean    remove _build and caches (keeps .venv);  make distclean  also removes .venv"
 	@echo "  make venv     only create/refresh .venv"
@@ -91,10 +93,16 @@ book: venv
 book-cached: venv
 	ROSER_MODE=$(BOOK_MODE) $(JB) build -W -n --keep-going .
 
+# The student edition: _config_student.yml hides the solutions and ships no page source (no
+# _sources/, no download button); its toc is _toc.yml without the instructor guide.
+STUDENT_TOC := _build/student_toc.yml
+
 student: venv
 	$(call say,"student edition (solutions hidden): clean build with _config_student.yml")
 	rm -rf _build/student
-	ROSER_MODE=$(BOOK_MODE) $(JB) build $(JB_FLAGS) --config _config_student.yml --path-output _build/student .
+	mkdir -p _build
+	$(PY) scripts/student_toc.py _toc.yml $(STUDENT_TOC)
+	ROSER_MODE=$(BOOK_MODE) $(JB) build $(JB_FLAGS) --config _config_student.yml --toc $(STUDENT_TOC) --path-output _build/student .
 	$(call say,"student edition: $(CURDIR)/_build/student/_build/html/index.html")
 
 # ---------------------------------------------------------------- tests
@@ -103,6 +111,8 @@ test: venv
 	$(MAKE) test-unit
 	$(MAKE) test-nbval
 	$(MAKE) test-book
+	$(MAKE) test-built
+	$(MAKE) test-student
 	$(call say,"make test: all passed")
 
 test-unit: venv
@@ -122,6 +132,41 @@ test-book: venv
 	$(call say,"clean smoke-mode book build (ROSER_MODE=smoke): _build/smoke/_build/html")
 	rm -rf _build/smoke
 	ROSER_MODE=smoke $(JB) build $(JB_FLAGS) --path-output _build/smoke .
+
+# Tests of a built tree: the smoke book loads nothing from the network (run after test-book).
+test-built: venv
+	$(call say,"offline check of the built smoke book: tests/test_offline.py on _build/smoke/_build/html")
+	ROSER_BUILT_HTML=_build/smoke/_build/html ROSER_MODE=smoke $(PY) -m pytest -p no:cacheprovider tests/test_offline.py
+
+# The student edition in smoke mode, grepped for every solution's text. It reuses the execution
+# cache of the smoke book that test-book has just built from the same sources (when present), so
+# the chapters are not executed twice; without it they are executed here.
+test-student: venv
+	$(call say,"student edition, smoke mode: _build/student-smoke/_build/html")
+	rm -rf _build/student-smoke
+	mkdir -p _build/student-smoke/_build
+	if [ -d _build/smoke/_build/.jupyter_cache ]; then cp -r _build/smoke/_build/.jupyter_cache _build/student-smoke/_build/; fi
+	$(PY) scripts/student_toc.py _toc.yml $(STUDENT_TOC)
+	ROSER_MODE=smoke $(JB) build $(JB_FLAGS) --config _config_student.yml --toc $(STUDENT_TOC) --path-output _build/student-smoke .
+	$(call say,"no solution text, page source or remote load in the student edition")
+	ROSER_STUDENT_HTML=_build/student-smoke/_build/html ROSER_BUILT_HTML=_build/student-smoke/_build/html \
+	  ROSER_MODE=smoke $(PY) -m pytest -p no:cacheprovider tests/test_student_edition.py tests/test_offline.py
+
+# ---------------------------------------------------------------- browser check (not part of CI)
+# Headless Chromium opens every page of a built book: screenshots under _build/screenshots/, fails on
+# console errors, unrendered math, broken images and error outputs. BROWSER_BOOK picks the tree.
+BROWSER_BOOK ?= _build/html
+APT := $(if $(filter 0,$(shell id -u)),,sudo )apt-get
+
+browser-check: venv
+	@test -f $(BROWSER_BOOK)/index.html || { echo "no built book in $(BROWSER_BOOK): run make book (or BROWSER_BOOK=_build/smoke/_build/html after make test-book)" >&2; exit 1; }
+	@if ! command -v chromium >/dev/null 2>&1; then \
+	  printf '\n==> %s\n' "chromium is not installed: installing Debian's package (needs apt and root or sudo)"; \
+	  echo "$(APT) update && $(APT) install -y chromium"; \
+	  $(APT) update && $(APT) install -y chromium; \
+	fi
+	$(call say,"headless Chromium on every page of $(BROWSER_BOOK)")
+	$(PY) scripts/browser_check.py $(BROWSER_BOOK) --screenshots _build/screenshots
 
 # ---------------------------------------------------------------- Jupyter
 # Double-clicking a chapter opens it as a notebook: the override below sets jupytext's notebook

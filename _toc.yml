@@ -25,6 +25,15 @@ parts:
         sections:
           - file: book/instructor/assignments
           - file: book/instructor/teaching
+  - caption: Reference
+    chapters:
+      - file: book/glossary
+      - file: book/pseudocode
+      - file: notebooks/A1_hyperparameters
+      - file: notebooks/A2_environments
+      - file: book/metrics
+      - file: notebooks/A3_explorers
+      - file: book/api
   - caption: Back matter
     chapters:
       - file: book/execution

@@ -178,13 +178,65 @@ def test_config_extensions_and_repository():
         assert (ROOT / bib).is_file(), f"bibtex file {bib} does not exist"
 
 
-def test_student_config_differs_only_in_hide_solutions():
+# Settings only the student edition has: no chapter source copied into the output (_sources/),
+# linked from a page, or offered by the theme's download button (book spec, "Toolchain facts").
+STUDENT_ONLY = {"html_copy_source": False, "html_show_sourcelink": False,
+                "html_theme_options": {"use_download_button": False}}
+
+
+def test_student_config_differs_only_in_hide_solutions_and_sources():
     book, student = _load_yaml("_config.yml"), _load_yaml("_config_student.yml")
     assert student["sphinx"]["config"]["hide_solutions"] is True
+    for key, value in STUDENT_ONLY.items():
+        assert student["sphinx"]["config"].get(key) == value, f"_config_student.yml: set sphinx.config.{key}: {value}"
+        assert key not in book["sphinx"]["config"], f"_config.yml must not set the student-only {key}"
+    # html_theme_options is merged into Jupyter Book's own theme options only with recursive_update
+    assert student["sphinx"].get("recursive_update") is True
     for cfg in (book, student):
         cfg.pop("title", None)
         cfg["sphinx"]["config"].pop("hide_solutions")
+    for key in STUDENT_ONLY:
+        student["sphinx"]["config"].pop(key)
     assert student == book, "_config_student.yml drifted from _config.yml (copy the change over)"
+
+
+def test_student_toc_drops_only_the_instructor_guide():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("student_toc", ROOT / "scripts" / "student_toc.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    toc = {"format": "jb-book", "root": "book/intro", "parts": [
+        {"caption": "Foundations", "chapters": [{"file": "notebooks/01_sac"}]},
+        {"caption": "Instructor guide", "chapters": [{"file": "book/instructor/index",
+                                                       "sections": [{"file": "book/instructor/assignments"}]}]},
+        {"caption": "Other name", "chapters": [{"file": "book/instructor/teaching"}]},
+        {"caption": "Reference", "chapters": [{"file": "book/glossary"}]}]}
+    assert _toc_files(mod.student_toc(toc)) == ["book/intro", "notebooks/01_sac", "book/glossary"]
+    real = _load_yaml("_toc.yml")
+    kept = set(_toc_files(mod.student_toc(real)))
+    dropped = set(_toc_files(real)) - kept
+    assert all(f.startswith("book/instructor/") for f in dropped), dropped
+    assert {f for f in _toc_files(real) if f.startswith("notebooks/")} <= kept, "a chapter left the student edition"
+
+
+def test_book_reads_offline():
+    """MathJax from the local copy, no MyST-NB widget loader from a CDN (tests/test_offline.py
+    checks the built HTML itself)."""
+    cfg = _load_yaml("_config.yml")
+    sphinx = cfg.get("sphinx") or {}
+    assert "sphinx-mathjax-offline" in sphinx.get("extra_extensions", [])
+    mathjax = sphinx.get("config", {}).get("mathjax_path", "")
+    assert mathjax and "://" not in mathjax and not mathjax.startswith("//"), f"mathjax_path {mathjax!r} is remote"
+    assert sphinx.get("config", {}).get("nb_ipywidgets_js") == {}, "nb_ipywidgets_js loads require.js from a CDN"
+
+
+def test_css_is_in_jupyter_books_static_folder():
+    # Jupyter Book 1 adds every .css under <book root>/_static to every page.
+    css = sorted((ROOT / "_static").glob("*.css"))
+    assert css, "_static/*.css (wide equations scroll, figures fit) is missing"
+    text = "\n".join(p.read_text(encoding="utf-8") for p in css)
+    assert "overflow-x: auto" in text and "max-width: 100%" in text
 
 
 # --------------------------------------------------------------------------------- bibliography
