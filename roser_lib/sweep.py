@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+import tomllib
 from pathlib import Path
 
 from .backends import BACKENDS, CellJob, StudyProgress, execute
@@ -142,8 +143,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _toml_value(text: str):
+    """``600`` -> 600, ``true`` -> True, ``gpu`` -> "gpu": a --slurm value as the [slurm] table would hold it."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
 def study_from_args(args) -> Study:
-    overrides, slurm = _pairs(args.set, "--set"), _pairs(args.slurm, "--slurm")
+    overrides = _pairs(args.set, "--set")
+    slurm = {k: _toml_value(v) for k, v in _pairs(args.slurm, "--slurm").items()}
     if args.study_file:
         if args.study or args.presets or args.envs:
             raise ValueError("give a study file or --study/--presets/--envs, not both")

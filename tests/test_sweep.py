@@ -224,6 +224,8 @@ def test_the_slurm_backend_off_a_cluster_says_so_before_any_cell_starts(tmp_path
     path = study_file(tmp_path, "slurm", seeds=(0,))
     assert sweep_main([str(path), "--root", str(tmp_path / "root"), "--backend", "slurm", "--slurm", "partition=x"]) == 2
     assert "Slurm login node" in capsys.readouterr().err
+    from roser_lib.sweep import _toml_value
+    assert [_toml_value(v) for v in ("600", "true", "gpu", "[1, 2]")] == [600, True, "gpu", [1, 2]]
     assert not (tmp_path / "root" / "slurm" / "cells").exists()
 
 
