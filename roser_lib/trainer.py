@@ -1,23 +1,38 @@
 """The training loop: acting, replay, updates, evaluation, logging, checkpoint and resume.
 
+Seed vectorisation: ``train(cfg, out_dir, seeds=[0, 1, 2, 3, 4])`` trains K seeds of one config in
+one process (one :class:`~roser_lib.agent.Agent` with K members, one replay buffer with a K axis,
+K environments that step together). Seed ``s`` writes ``out_dir/seed{s}/`` exactly as a single run
+writes its folder (``config.json`` with ``run.seed = s``, ``log.csv`` with its own seed column,
+``manifest.json``), so the sweep, the reports and the chapters cannot tell the difference.
+``seeds=None`` is one run of ``cfg.run.seed`` written to ``out_dir`` itself, through the same code
+with K = 1. A K-seed run equals K single runs of the same seeds (on CPU, to float rounding:
+``tests/test_vectorised.py``).
+
 Numbered details (the book's implementation-details boxes cite these):
 
 1. Step units. ``t`` counts agent steps (policy decisions); env steps (simulator frames) are
-   summed from ``info["env_steps"]``. Every log row carries both.
-2. Warm-up. The first ``agent.warmup_steps`` actions are uniform in [-1, 1]; learning starts after.
+   summed from ``info["env_steps"]``, per seed. Every log row carries both.
+2. Warm-up. The first ``agent.warmup_steps`` actions are uniform in [-1, 1] (from the seed's own
+   numpy RNG); learning starts after.
 3. RSNorm sees exactly the observations the agent acts on in training (warm-up included).
 4. Truncation vs termination. The buffer stores both flags; only termination stops bootstrapping,
    and a truncated transition keeps the real final observation as ``next_obs``.
 5. R schedule. Every ``rep.update_every`` agent steps after warm-up: hard target copy, then a burst
    of ``rep.update_every * rep.replay_ratio`` encoder updates (the paper: 250 x 1), then
    ``agent.replay_ratio`` RL updates per step.
-6. Evaluation. Deterministic policy (``tanh(mean)``) on a separate env whose episode ``k`` of
-   evaluation ``i`` is reset with seed ``seed + 10_000 + i * eval_episodes + k``.
-7. Resume. Checkpoints are written at the first episode end after every ``run.checkpoint_every``
-   agent steps, before the next reset seed is drawn: training episodes are reset with seeds drawn
-   from the run's own RNG, so a resumed run repeats the uninterrupted one exactly on CPU. A crash
-   loses at most one checkpoint interval plus one episode. Wall and CPU time accumulate over the
-   segments of a resumed run (``manifest.json``: ``wall_time_s``, ``cpu_time_s``, ``segments``).
+6. Evaluation. Deterministic policy (``tanh(mean)``) on a separate env per seed whose episode ``k``
+   of evaluation ``i`` is reset with seed ``seed + 10_000 + i * eval_episodes + k``.
+7. Resume. Checkpoints are written at the first *safe point* after every ``run.checkpoint_every``
+   agent steps: a step at which every seed's episode has just ended (every step that ends a DMC
+   episode; with K > 1 on tasks that terminate early, only when all seeds end together), before
+   the next reset seeds are drawn. Training episodes are reset with seeds drawn from each seed's
+   own RNG, so a resumed run repeats the uninterrupted one exactly on CPU. A K-seed run keeps one
+   checkpoint, ``out_dir/checkpoint.pt``, holding all K members. Checkpoints hold plain data only
+   (tensors, numbers, strings, lists, dicts) and are read with ``weights_only=True`` onto the CPU,
+   then copied to the device (RNG states stay CPU byte tensors, as ``set_state`` requires). Wall
+   and CPU time accumulate over the segments of a resumed run (``manifest.json``: ``wall_time_s``,
+   ``cpu_time_s``, ``segments``; for K seeds the time of the whole process, ``vectorised_seeds``).
 """
 from __future__ import annotations
 
@@ -26,7 +41,7 @@ import json
 import os
 import random
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,19 +49,22 @@ import pandas as pd
 import torch
 from tqdm.auto import tqdm
 
-from .agent import Agent, resolve_device
+from .agent import Agent, check_seeds, resolve_device
 from .config import Config
 from .envs import discount_heuristic, episode_agent_steps, make_env
 from .provenance import atomic_write_bytes, atomic_write_text, manifest, write_json
-from .replay import ReplayBuffer
 
 LOG_COLUMNS = ["exp_name", "env_name", "seed", "metric", "env_step", "agent_step", "value"]
 CHECKPOINT = "checkpoint.pt"
+CHECKPOINT_FORMAT = "roser_lib-checkpoint-2"
 
 
 @dataclass
 class Run:
-    """What :func:`train` returns: the config, the long-format log and the trained agent."""
+    """What :func:`train` returns: the config, the long-format log and the trained agent.
+
+    For a K-seed run every seed's Run shares the one K-member agent; ``extra["member"]`` is this
+    seed's row in it."""
 
     config: Config
     log: pd.DataFrame
@@ -65,45 +83,50 @@ def progress_disabled() -> bool:
 
 
 def seed_everything(seed: int) -> None:
+    """Seed the global RNGs. Training draws nothing from them (every stream is per seed), this only
+    makes any other use repeatable."""
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
 
 
-def _rng_state() -> dict:
-    state = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
-    if torch.cuda.is_available():
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
-
-
-def _set_rng_state(state: dict) -> None:
-    random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
-    torch.set_rng_state(state["torch"])
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
+def evaluate_members(agent: Agent, envs: list, episodes: int, seed_bases: list[int]) -> list[dict[str, float]]:
+    """Deterministic evaluation of every seed on its own env, the K envs stepped together (one
+    batched forward pass per step); a seed whose episodes are done waits. Returns one dict per
+    seed: mean return and (where the task reports it) success rate."""
+    k = len(envs)
+    returns, successes = [[] for _ in range(k)], [[] for _ in range(k)]
+    episode, total, success = [0] * k, [0.0] * k, [None] * k
+    obs = [env.reset(seed=base)[0] for env, base in zip(envs, seed_bases)]
+    while any(e < episodes for e in episode):
+        actions = agent.act(np.stack(obs), deterministic=True)
+        for i, env in enumerate(envs):
+            if episode[i] >= episodes:
+                continue
+            obs[i], reward, terminated, truncated, info = env.step(actions[i])
+            total[i] += float(reward)
+            if "success" in info:
+                success[i] = bool(info["success"]) or bool(success[i])
+            if terminated or truncated:
+                returns[i].append(total[i])
+                if success[i] is not None:
+                    successes[i].append(float(success[i]))
+                episode[i] += 1
+                total[i], success[i] = 0.0, None
+                if episode[i] < episodes:
+                    obs[i], _ = env.reset(seed=seed_bases[i] + episode[i])
+    out = []
+    for r, s in zip(returns, successes):
+        result = {"eval_return": float(np.mean(r))}
+        if s:
+            result["eval_success"] = float(np.mean(s))
+        out.append(result)
+    return out
 
 
 def evaluate(agent: Agent, env, episodes: int, seed_base: int) -> dict[str, float]:
-    """Deterministic evaluation: mean return and (where the task reports it) success rate."""
-    returns, successes = [], []
-    for k in range(episodes):
-        obs, _ = env.reset(seed=seed_base + k)
-        done, total, success = False, 0.0, None
-        while not done:
-            obs, reward, terminated, truncated, info = env.step(agent.act(obs, deterministic=True))
-            total += float(reward)
-            if "success" in info:
-                success = bool(info["success"]) or bool(success)
-            done = terminated or truncated
-        returns.append(total)
-        if success is not None:
-            successes.append(float(success))
-    out = {"eval_return": float(np.mean(returns))}
-    if successes:
-        out["eval_success"] = float(np.mean(successes))
-    return out
+    """Deterministic evaluation of a 1-seed agent: mean return and (where reported) success rate."""
+    return evaluate_members(agent, [env], episodes, [seed_base])[0]
 
 
 class _Logger:
@@ -118,84 +141,184 @@ class _Logger:
         return pd.DataFrame(self.rows, columns=LOG_COLUMNS)
 
 
-def train(config: Config, out_dir: str | Path | None = None, resume: bool = True, progress: bool = True,
-          _interrupt_at: int | None = None) -> Run:
-    """Train one agent as ``config`` says and return a :class:`Run`.
+@dataclass
+class _Seed:
+    """Everything one seed of a (vectorised) run owns besides its agent member and buffer row."""
 
-    With ``out_dir`` the run writes ``log.csv``, ``config.json``, ``manifest.json`` and
-    checkpoints there, and resumes from ``checkpoint.pt`` when one exists (``resume=True``).
-    ``_interrupt_at`` stops the loop at that agent step without final writes; tests use it to
-    simulate a crash.
+    cfg: Config  # the config with run.seed = this seed
+    folder: Path | None
+    env: object
+    eval_env: object
+    rng: np.random.Generator
+    log: _Logger
+    env_steps: int = 0
+    ep_return: float = 0.0
+    obs: np.ndarray | None = None
+
+
+# ------------------------------------------------------------------ run folders (one per seed)
+def seed_config(cfg: Config, seed: int) -> Config:
+    """``cfg`` with ``run.seed = seed``: the config a seed's folder records."""
+    return replace(cfg, run=replace(cfg.run, seed=seed))
+
+
+def run_folders(out: Path | None, seeds: list[int], single: bool) -> list[Path | None]:
+    """Where each seed writes: ``out`` itself for a plain single run, ``out/seed{s}`` otherwise."""
+    if out is None:
+        return [None] * len(seeds)
+    return [out] if single else [out / f"seed{s}" for s in seeds]
+
+
+def write_configs(members: list[_Seed]) -> None:
+    for m in members:
+        if m.folder is not None:
+            m.folder.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(m.folder / "config.json", m.cfg.to_json() + "\n")
+
+
+def write_logs(members: list[_Seed]) -> None:
+    for m in members:
+        if m.folder is not None:
+            atomic_write_text(m.folder / "log.csv", m.log.frame().to_csv(index=False))
+
+
+def write_manifests(members: list[_Seed], **common) -> None:
+    for m in members:
+        if m.folder is not None:
+            write_json(m.folder / "manifest.json", manifest(config_hash=m.cfg.hash(), env_steps=m.env_steps, **common))
+
+
+# ------------------------------------------------------------------ checkpoints
+def save_checkpoint(path: Path, state: dict) -> None:
+    buf = io.BytesIO()
+    torch.save({"format": CHECKPOINT_FORMAT, **state}, buf)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def load_checkpoint(path: Path, configs: list[Config], seeds: list[int]) -> dict:
+    """Read a checkpoint onto the CPU with ``weights_only=True`` (plain data only, no code is
+    unpickled) and check that it belongs to these configs and seeds. The caller copies tensors
+    to the device (module/optimiser ``load_state_dict`` do); RNG states stay on the CPU."""
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        if ckpt.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"format {ckpt.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
+        saved_configs, saved_seeds = ckpt["configs"], ckpt["seeds"]
+    except Exception as err:  # truncated, corrupt, old or foreign file: say which and what to do
+        raise ValueError(f"{path} is not a readable roser_lib checkpoint ({type(err).__name__}: "
+                         f"{err}); delete it or pass resume=False / --no-resume") from err
+    if list(saved_seeds) != list(seeds):
+        raise ValueError(f"{path} was written by a different config: it holds seeds {list(saved_seeds)}, not "
+                         f"{list(seeds)}; use another --out or resume=False")
+    if saved_configs != [c.to_dict() for c in configs]:
+        raise ValueError(f"{path} was written by a different config; use another --out or resume=False")
+    return ckpt
+
+
+def _metric_rows(metrics: dict[str, torch.Tensor]) -> dict[str, list[float]]:
+    """Every metric as one float per seed, with one device->host transfer."""
+    if not metrics:
+        return {}
+    names = list(metrics)
+    values = torch.stack([metrics[n].detach().to("cpu", torch.float64) for n in names]).tolist()
+    return dict(zip(names, values))
+
+
+def train(config: Config, out_dir: str | Path | None = None, resume: bool = True, progress: bool = True,
+          seeds: list[int] | None = None, _interrupt_at: int | None = None) -> Run | list[Run]:
+    """Train as ``config`` says and return a :class:`Run` (``seeds=None``) or one Run per seed.
+
+    ``seeds=None``: one run of ``config.run.seed``; with ``out_dir`` it writes ``log.csv``,
+    ``config.json``, ``manifest.json`` and checkpoints there. ``seeds=[s0, s1, ...]``: the K seeds
+    trained together in this process; seed ``s`` writes ``out_dir/seed{s}/`` as a single run
+    writes its folder, and the one checkpoint of all K is ``out_dir/checkpoint.pt``. A run resumes
+    from its checkpoint when one exists (``resume=True``). ``_interrupt_at`` stops the loop at
+    that agent step without final writes; tests use it to simulate a crash.
     """
     cfg = config
+    single = seeds is None
+    seeds = check_seeds([cfg.run.seed] if single else seeds)
+    k = len(seeds)
     out = Path(out_dir) if out_dir is not None else None
+    ckpt_path = out / CHECKPOINT if out is not None else None
     device = resolve_device(cfg.run.device)
     if device.type == "cpu" and cfg.run.cpu_threads > 0:
         torch.set_num_threads(cfg.run.cpu_threads)
-    seed_everything(cfg.run.seed)
-    env = make_env(cfg.run.env, cfg.run.seed, action_repeat=cfg.run.action_repeat)
-    eval_env = make_env(cfg.run.env, cfg.run.seed + 10_000, action_repeat=cfg.run.action_repeat)
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    discount = cfg.agent.discount if cfg.agent.discount is not None else discount_heuristic(episode_agent_steps(env))
-    agent = Agent(cfg, obs_dim, act_dim, discount, device)
+    seed_everything(seeds[0])
+    configs = [seed_config(cfg, s) for s in seeds]
+    members = [_Seed(c, folder, make_env(cfg.run.env, c.run.seed, action_repeat=cfg.run.action_repeat),
+                     make_env(cfg.run.env, c.run.seed + 10_000, action_repeat=cfg.run.action_repeat),
+                     np.random.default_rng(c.run.seed), _Logger(c))
+               for c, folder in zip(configs, run_folders(out, seeds, single))]
+    env0 = members[0].env
+    obs_dim, act_dim = env0.observation_space.shape[0], env0.action_space.shape[0]
+    discount = cfg.agent.discount if cfg.agent.discount is not None else discount_heuristic(episode_agent_steps(env0))
+    agent = Agent(cfg, obs_dim, act_dim, discount, device, seeds=seeds)
     total = cfg.run.total_agent_steps
-    buffer = ReplayBuffer(obs_dim, act_dim, min(cfg.agent.buffer_size, total), device=device,
-                          prioritised=cfg.prioritised)
-    rng = np.random.default_rng(cfg.run.seed)
-    log = _Logger(cfg)
-    t = env_steps = eval_index = last_ckpt = 0
+    buffer = agent.make_buffer(min(cfg.agent.buffer_size, total))
+    t = eval_index = last_ckpt = 0
     prior_wall = prior_cpu = 0.0  # time spent in earlier segments of a resumed run
     segments = 1
-    ep_return = 0.0
     metrics: dict = {}
 
-    if out is not None and resume and (out / CHECKPOINT).exists():
-        try:
-            ckpt = torch.load(out / CHECKPOINT, map_location=device, weights_only=False)
-            saved_config = ckpt["config"]
-        except Exception as err:  # truncated, corrupt or foreign file: say which and what to do
-            raise ValueError(f"{out / CHECKPOINT} is not a readable roser_lib checkpoint ({type(err).__name__}: "
-                             f"{err}); delete it or pass resume=False / --no-resume") from err
-        if saved_config != cfg.to_dict():
-            raise ValueError(f"{out / CHECKPOINT} was written by a different config; use another --out or resume=False")
+    if ckpt_path is not None and resume and ckpt_path.exists():
+        ckpt = load_checkpoint(ckpt_path, configs, seeds)
         agent.load_state_dict(ckpt["agent"])
         buffer.load_state_dict(ckpt["buffer"])
-        rng.bit_generator.state = ckpt["trainer_rng"]
-        _set_rng_state(ckpt["rng"])
-        t, env_steps, eval_index, last_ckpt = ckpt["t"], ckpt["env_steps"], ckpt["eval_index"], ckpt["t"]
-        log = _Logger(cfg, rows=ckpt["log_rows"])
-        metrics = ckpt["metrics"]  # the latest value of every metric, in the order they first appeared
+        for m, saved in zip(members, ckpt["members"]):
+            m.rng.bit_generator.state = saved["rng"]
+            m.env_steps = saved["env_steps"]
+            m.log = _Logger(m.cfg, rows=[tuple(r) for r in saved["log_rows"]])
+        t, eval_index, last_ckpt = ckpt["t"], ckpt["eval_index"], ckpt["t"]
+        metrics = {name: v.to(device) for name, v in ckpt["metrics"].items()}  # latest values, first-seen order
         prior_wall, prior_cpu = ckpt["elapsed_wall_s"], ckpt["elapsed_cpu_s"]
         segments = ckpt["segments"] + 1
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / "config.json", cfg.to_json() + "\n")
+    write_configs(members)
 
     def checkpoint() -> None:
-        buf = io.BytesIO()
-        torch.save({"config": cfg.to_dict(), "agent": agent.state_dict(), "buffer": buffer.state_dict(),
-                    "trainer_rng": rng.bit_generator.state, "rng": _rng_state(), "t": t, "env_steps": env_steps,
-                    "eval_index": eval_index, "log_rows": log.rows, "metrics": metrics, "segments": segments,
-                    "elapsed_wall_s": prior_wall + time.perf_counter() - start_time,
-                    "elapsed_cpu_s": prior_cpu + time.process_time() - start_cpu}, buf)
-        atomic_write_bytes(out / CHECKPOINT, buf.getvalue())
-        atomic_write_text(out / "log.csv", log.frame().to_csv(index=False))
+        save_checkpoint(ckpt_path, {
+            "configs": [c.to_dict() for c in configs], "seeds": seeds, "agent": agent.state_dict(),
+            "buffer": buffer.state_dict(), "t": t, "eval_index": eval_index, "segments": segments,
+            "members": [{"rng": m.rng.bit_generator.state, "env_steps": m.env_steps, "log_rows": m.log.rows}
+                        for m in members],
+            "metrics": {name: v.detach().cpu() for name, v in metrics.items()},
+            "elapsed_wall_s": prior_wall + time.perf_counter() - start_time,
+            "elapsed_cpu_s": prior_cpu + time.process_time() - start_cpu})
+        write_logs(members)
 
-    obs, _ = env.reset(seed=int(rng.integers(2**31)))
+    for m in members:
+        m.obs, _ = m.env.reset(seed=int(m.rng.integers(2**31)))
     start_time, start_cpu, start_t = time.perf_counter(), time.process_time(), t
-    bar = tqdm(total=total, initial=t, desc=f"{cfg.run.exp_name} {cfg.run.env} s{cfg.run.seed}", unit="step",
+    label = f"s{seeds[0]}" if k == 1 else f"{k} seeds"
+    bar = tqdm(total=total, initial=t, desc=f"{cfg.run.exp_name} {cfg.run.env} {label}", unit="step",
                disable=not progress or progress_disabled(), mininterval=1.0)
-    last_eval = float("nan")
+
+    def runs(extra: dict) -> Run | list[Run]:
+        wall = prior_wall + time.perf_counter() - start_time
+        out_runs = [Run(m.cfg, m.log.frame(), agent, m.folder, wall,
+                        {**extra, "env_steps": m.env_steps, "member": i, "seeds": seeds})
+                    for i, m in enumerate(members)]
+        return out_runs[0] if single else out_runs
+
     while t < total:
         if _interrupt_at is not None and t >= _interrupt_at:
             bar.close()
-            return Run(cfg, log.frame(), agent, out, prior_wall + time.perf_counter() - start_time, {"interrupted": True})
+            return runs({"interrupted": True})
+        obs = np.stack([m.obs for m in members])
         agent.observe(obs)
-        action = rng.uniform(-1.0, 1.0, act_dim).astype(np.float32) if t < cfg.agent.warmup_steps else agent.act(obs)
-        next_obs, reward, terminated, truncated, info = env.step(action)
+        if t < cfg.agent.warmup_steps:
+            action = np.stack([m.rng.uniform(-1.0, 1.0, act_dim).astype(np.float32) for m in members])
+        else:
+            action = agent.act(obs)
+        steps = [m.env.step(a) for m, a in zip(members, action)]
+        next_obs = np.stack([s[0] for s in steps])
+        reward = np.array([s[1] for s in steps], dtype=np.float32)
+        terminated = np.array([s[2] for s in steps], dtype=bool)
+        truncated = np.array([s[3] for s in steps], dtype=bool)
         buffer.add(obs, action, reward, next_obs, terminated, truncated)
-        ep_return += float(reward)
-        env_steps += int(info.get("env_steps", 1))
+        for m, (_, r, _, _, info) in zip(members, steps):
+            m.ep_return += float(r)
+            m.env_steps += int(info.get("env_steps", 1))
         t += 1
         bar.update(1)
 
@@ -206,42 +329,43 @@ def train(config: Config, out_dir: str | Path | None = None, resume: bool = True
                 metrics.update(agent.update(buffer, t, total))
 
         if t % cfg.run.log_every == 0:
-            for name, value in metrics.items():
-                log.add(name, env_steps, t, value)
-            sps = (t - start_t) / max(time.perf_counter() - start_time, 1e-9)
-            log.add("steps_per_second", env_steps, t, sps)
-            log.add("cpu_seconds", env_steps, t, prior_cpu + time.process_time() - start_cpu)  # steadier than wall on a shared machine
+            rows = _metric_rows(metrics)
+            sps = (t - start_t) / max(time.perf_counter() - start_time, 1e-9)  # agent steps/s of each seed
+            cpu = prior_cpu + time.process_time() - start_cpu  # steadier than wall on a shared machine
+            for i, m in enumerate(members):
+                for name, values in rows.items():
+                    m.log.add(name, m.env_steps, t, values[i])
+                m.log.add("steps_per_second", m.env_steps, t, sps)
+                m.log.add("cpu_seconds", m.env_steps, t, cpu)
         if t % cfg.run.eval_every == 0 or t == total:
-            result = evaluate(agent, eval_env, cfg.run.eval_episodes,
-                              cfg.run.seed + 10_000 + eval_index * cfg.run.eval_episodes)
+            results = evaluate_members(agent, [m.eval_env for m in members], cfg.run.eval_episodes,
+                                       [m.cfg.run.seed + 10_000 + eval_index * cfg.run.eval_episodes for m in members])
             eval_index += 1
-            for name, value in result.items():
-                log.add(name, env_steps, t, value)
-            last_eval = result["eval_return"]
-            bar.set_postfix(eval_return=f"{last_eval:.1f}", refresh=False)
+            for m, result in zip(members, results):
+                for name, value in result.items():
+                    m.log.add(name, m.env_steps, t, value)
+            bar.set_postfix(eval_return=f"{np.mean([r['eval_return'] for r in results]):.1f}", refresh=False)
 
-        if terminated or truncated:
-            log.add("train_return", env_steps, t, ep_return)
-            ep_return = 0.0
-            if out is not None and t - last_ckpt >= cfg.run.checkpoint_every and t < total:
-                checkpoint()
-                last_ckpt = t
-            obs, _ = env.reset(seed=int(rng.integers(2**31)))
-        else:
-            obs = next_obs
+        done = terminated | truncated
+        for m, ended in zip(members, done):
+            if ended:
+                m.log.add("train_return", m.env_steps, t, m.ep_return)
+                m.ep_return = 0.0
+        if ckpt_path is not None and done.all() and t - last_ckpt >= cfg.run.checkpoint_every and t < total:
+            checkpoint()  # a safe point: every seed between two episodes
+            last_ckpt = t
+        for m, ended, o in zip(members, done, next_obs):
+            m.obs = m.env.reset(seed=int(m.rng.integers(2**31)))[0] if ended else o
     bar.close()
     wall = prior_wall + time.perf_counter() - start_time  # all segments of a resumed run
     cpu = prior_cpu + time.process_time() - start_cpu
-    frame = log.frame()
     if out is not None:
-        atomic_write_text(out / "log.csv", frame.to_csv(index=False))
-        write_json(out / "manifest.json", manifest(config_hash=cfg.hash(), wall_time_s=wall, cpu_time_s=cpu,
-                                                   segments=segments, agent_steps=t,
-                                                   env_steps=env_steps, device=str(device),
-                                                   parameter_counts=agent.parameter_counts(),
-                                                   buffer_bytes=buffer.memory_bytes()))
-        (out / CHECKPOINT).unlink(missing_ok=True)
-    return Run(cfg, frame, agent, out, wall, {"env_steps": env_steps, "discount": discount})
+        write_logs(members)
+        write_manifests(members, wall_time_s=wall, cpu_time_s=cpu, segments=segments, agent_steps=t,
+                        device=str(device), parameter_counts=agent.parameter_counts(),
+                        buffer_bytes=buffer.memory_bytes() // k, vectorised_seeds=seeds)
+        ckpt_path.unlink(missing_ok=True)
+    return runs({"discount": discount})
 
 
 def finished_run(out_dir: str | Path, cfg: Config) -> bool:

@@ -70,9 +70,9 @@ def test_unroll_mask_zeroes_losses_after_a_termination():
 def _filled_buffer(n=400, prioritised=False):
     torch.manual_seed(1)
     buf = ReplayBuffer(OBS, ACT, 1000, prioritised=prioritised)
-    for i in range(n):
-        buf.add(torch.randn(OBS), torch.rand(ACT) * 2 - 1, float(torch.randn(())), torch.randn(OBS),
-                terminated=False, truncated=(i % 100 == 99))
+    for i in range(n):  # one member: a leading axis of 1 on every tensor
+        buf.add(torch.randn(1, OBS), torch.rand(1, ACT) * 2 - 1, torch.randn(1), torch.randn(1, OBS),
+                terminated=[False], truncated=[i % 100 == 99])
     return buf
 
 
@@ -93,6 +93,22 @@ def test_encoder_is_frozen_for_rl_updates_and_trained_in_bursts(name):
         assert torch.equal(v, before[k])
     assert any(not torch.equal(v, before[k]) for k, v in agent.encoder.state_dict().items())
     assert not any(p.requires_grad for p in agent.encoder.parameters())  # frozen again
+
+
+def test_unroll_loss_is_the_sum_of_the_members_losses():
+    """Two members, each fed its own windows: the loss is the sum of the two 1-member losses of the
+    same weights (so each member's gradient is its own), and the metrics are per member."""
+    cfg = preset("sac+os+r", "smoke", env="gym:Pendulum-v1")
+    pair = Agent(cfg, OBS, ACT, 0.99, torch.device("cpu"), seeds=[0, 1])
+    singles = [Agent(cfg, OBS, ACT, 0.99, torch.device("cpu"), seeds=[s]) for s in (0, 1)]
+    windows = [_window(term_at=k + 1) for k in range(2)]
+    stacked = WindowBatch(*(torch.stack([getattr(w, f) for w in windows])
+                            for f in ("obs", "action", "reward", "next_obs", "terminated")))
+    loss, metrics = unroll_loss(pair.encoder, pair.encoder_target, pair.norm, stacked, cfg.rep, pair.bins)
+    parts = [unroll_loss(a.encoder, a.encoder_target, a.norm, w, cfg.rep, a.bins) for a, w in zip(singles, windows)]
+    assert torch.allclose(loss, parts[0][0] + parts[1][0], rtol=1e-5)
+    assert metrics["encoder_loss"].shape == (2,)
+    assert torch.allclose(metrics["dynamics_loss"], torch.cat([p[1]["dynamics_loss"] for p in parts]), rtol=1e-5)
 
 
 def test_actor_gradient_flows_through_frozen_zsa_into_the_action():

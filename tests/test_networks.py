@@ -91,3 +91,32 @@ def test_rsnorm_matches_running_moments_and_can_be_disabled():
     off = RSNorm(3, enabled=False)
     off.update(data)
     assert torch.equal(off(data), data) and off.count.item() == pytest.approx(1e-4)
+
+
+def test_rsnorm_keeps_one_set_of_statistics_per_member():
+    torch.manual_seed(0)
+    streams = torch.randn(3, 50, 4) * torch.tensor([1.0, 3.0, 0.5])[:, None, None] + torch.arange(3.0)[:, None, None]
+    stacked, singles = RSNorm(4, n_members=3), [RSNorm(4) for _ in range(3)]
+    for i in range(50):
+        stacked.update(streams[:, i])  # one observation per member per step
+        for k, single in enumerate(singles):
+            single.update(streams[k, i])
+    for k, single in enumerate(singles):
+        assert torch.allclose(stacked.mean[k], single.mean[0]) and torch.allclose(stacked.var[k], single.var[0])
+    x = torch.randn(3, 7, 4)
+    assert torch.allclose(stacked(x), torch.stack([s(x[k]) for k, s in enumerate(singles)]))
+    with pytest.raises(ValueError, match="3 members"):
+        stacked.update(torch.randn(2, 4))
+
+
+def test_critics_are_member_major_and_seed_k_initialised_from_generator_k():
+    gens = [torch.Generator().manual_seed(s) for s in (10, 11)]
+    critic = TwinCritic(in_dim=5, backbone="simba", hidden=8, blocks=1, n=4, generators=gens)
+    alone = TwinCritic(in_dim=5, backbone="simba", hidden=8, blocks=1, n=2,
+                       generators=[torch.Generator().manual_seed(11)])
+    for key, v in critic.state_dict().items():  # seed 1's pair is rows 2 and 3
+        assert torch.equal(v[2:4], alone.state_dict()[key]), key
+    x = torch.randn(2, 6, 5)  # (K, B, F): seed k's input goes to critics 2k and 2k + 1
+    q = critic(x).view(2, 2, 6)
+    assert torch.allclose(q[1], alone(x[1]), atol=1e-6)
+    assert not torch.allclose(q[0], alone(x[0]), atol=1e-3)

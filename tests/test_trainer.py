@@ -48,7 +48,7 @@ def test_killed_and_resumed_run_gives_the_uninterrupted_log(tmp_path, name):
     full = train(cfg, out_dir=tmp_path / "full", progress=False).log
     crashed = train(cfg, out_dir=tmp_path / "resumed", progress=False, _interrupt_at=330)
     assert crashed.extra.get("interrupted") and (tmp_path / "resumed" / "checkpoint.pt").exists()
-    ckpt = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=False)
+    ckpt = torch.load(tmp_path / "resumed" / "checkpoint.pt", map_location="cpu", weights_only=True)  # plain data
     start = time.perf_counter()
     resumed = train(cfg, out_dir=tmp_path / "resumed", progress=False).log
     second_segment = time.perf_counter() - start
