@@ -33,10 +33,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import config as config_module
-from . import provenance
-from .config import Config, preset
-from .provenance import REPO_ROOT, atomic_write_text, manifest, write_json
+from .config import Config, canonical_preset, preset
+from .provenance import REPO_ROOT, atomic_write_text, default_runs_root, manifest, write_json
 from .trainer import LOG_COLUMNS, load_run
 
 REQUIRED = ("name", "scale", "presets", "envs", "seeds")
@@ -45,9 +43,9 @@ NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
 
 def default_root() -> Path:
-    """Where studies go without ``--root``: the project's ``data/runs`` (see provenance)."""
-    finder = getattr(provenance, "default_runs_root", None)
-    return Path(finder()) if finder else REPO_ROOT / "data" / "runs"
+    """Where studies go without ``--root``: ``data/runs`` of the project checkout the command runs
+    in, ``./runs`` outside one (never next to an installed package)."""
+    return default_runs_root()
 
 
 def safe_name(text: str) -> str:
@@ -131,12 +129,9 @@ class Study:
 
     def aliases(self) -> dict[str, str]:
         """Listed presets that are another name for an earlier listed one (trained once)."""
-        canonical = getattr(config_module, "canonical_preset", None)
-        if canonical is None:
-            return {}
         out, seen = {}, {}
         for name in self.presets:
-            key = canonical(name)
+            key = canonical_preset(name)  # raises for an unknown name, with the valid ones
             if key in seen:
                 out[name] = seen[key]
             else:
