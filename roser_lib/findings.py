@@ -314,20 +314,31 @@ def write_figures(results: pd.DataFrame, design: dict, table: pd.DataFrame,
     ev = ev.assign(exp_name=ev["exp_name"].map(_display))
     ci = stats.curve_intervals(ev, METRIC, reps=reps, seed=seed)  # one bootstrap, 8 figures
     figs = {"curves": plots.learning_curves(None, envs=envs, ci=ci)}
+    if "SAC" in set(ci["exp_name"]):  # our SAC beside published SACs (the fidelity check)
+        ranges = {}
+        for e in envs:
+            try:
+                ranges[e] = [reference.published_range(e, s) for s in (50_000, 100_000)]
+            except ValueError:  # a task without published curves: no overlay
+                continue
+        figs["sac_vs_published"] = plots.add_reference_ranges(
+            plots.learning_curves(None, envs=envs, ci=ci, methods=["SAC"]), ranges)
     for f in FINDINGS:
         names = [_display(p) for p in f.weights]
         if set(names) <= set(ci["exp_name"]):
             figs[f"curves_finding{f.id}"] = plots.learning_curves(None, envs=envs, ci=ci,
                                                                   methods=names)
     if complete:
-        arrays = {_display(p): a for p, a in score_arrays(runs, complete, envs, seeds).items()}
-        agg = pd.concat([iqm_intervals(
-            {m: a[:, [j for j, e in enumerate(envs) if sc == "all"
-                      or design["categories"][e] == sc]] for m, a in arrays.items()},
-            reps, seed).assign(scope=sc) for sc in SCOPES])
-        figs["scores"] = plots.interval_plot(agg, panel="scope",
-                                             xlabel="IQM of max evaluation return / 1000",
-                                             title="Per-run score, IQM over seeds x tasks")
+        for score, name, what in (("final", "scores_final", "last evaluation return"),
+                                  ("max", "scores", "max evaluation return")):
+            arrays = {_display(p): a for p, a in
+                      score_arrays(runs, complete, envs, seeds, score).items()}
+            agg = pd.concat([iqm_intervals(
+                {m: a[:, [j for j, e in enumerate(envs) if sc == "all"
+                          or design["categories"][e] == sc]] for m, a in arrays.items()},
+                reps, seed).assign(scope=sc) for sc in SCOPES])
+            figs[name] = plots.interval_plot(agg, panel="scope", xlabel=f"IQM of {what} / 1000",
+                                             title=f"Score = {what} / 1000, IQM over seeds x tasks")
         figs["task_dots"] = plots.task_dots_plot(arrays, envs, ylabel="max evaluation return / 1000")
         figs["profiles"] = plots.profile_plot(
             stats.performance_profile(arrays, taus=np.linspace(0, 1, 51), reps=reps, seed=seed),

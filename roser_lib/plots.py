@@ -260,13 +260,17 @@ def sign_map_plot(df: pd.DataFrame, tasks=None, title: str | None = None,
     fig, ax = plt.subplots(figsize=(1.5 * len(methods) + 3.0, 0.32 * len(tasks) + 1.6))
     im = ax.imshow(grid.to_numpy(float), cmap="RdBu", vmin=-lim, vmax=lim, aspect="auto")
     fig.colorbar(im, ax=ax, label=label)
+    ev = df.set_index(["task", "method"])["evidence"]
     for i, t in enumerate(tasks):
         for j, m in enumerate(methods):
             v = grid.iloc[i, j]
             mark = "+" if v > 0 else ("−" if v < 0 else "0")
-            ax.text(j, i, f"{mark} {abs(v):.2f}", ha="center", va="center", fontsize="x-small",
+            ns = "\nn.s." if ev.get((t, m)) == "CI includes 0" else ""  # sign not resolved
+            ax.text(j, i, f"{mark} {abs(v):.2f}{ns}", ha="center", va="center", fontsize="x-small",
                     color="white" if abs(v) > 0.6 * lim else "black", gid=f"sign:{t}:{m}")
-    ax.set_xticks(range(len(methods)), methods)
+    long = max(map(len, map(str, methods))) > 12  # long labels (finding names) are tilted
+    ax.set_xticks(range(len(methods)), methods, rotation=30 if long else 0,
+                  ha="right" if long else "center")
     ax.set_yticks(range(len(tasks)), tasks, fontsize="small")
     ax.grid(False)
     ax.set_title(title or f"per-task effect vs {df['reference'].iloc[0]}")
@@ -372,4 +376,22 @@ def corner_matrix_plot(cells: pd.DataFrame, row: str, col: str, interaction: dic
     _footer(fig, "Cells: IQM over runs of each corner; I = S(A+B) - S(A) - S(B) + S(base) > 0 "
                  "means super-additive. " + _boot_text(cells))
     fig.tight_layout()
+    return fig
+
+
+def add_reference_ranges(fig, ranges: dict, label: str = "published SAC (min-max over seeds "
+                         "and sources, dot: mean)"):
+    """Overlay published ranges on ``learning_curves`` panels (matched by panel title = env).
+
+    ``ranges[env]``: list of ``roser_lib.reference.published_range`` dicts (env_step, min, mean,
+    max). Why: "is our SAC a faithful SAC?" is read off the same axes as our curves.
+    """
+    for ax in fig.axes:
+        rs = ranges.get(ax.get_title(), [])
+        for k, r in enumerate(rs):
+            ax.errorbar([r["env_step"]], [r["mean"]], yerr=[[r["mean"] - r["min"]],
+                        [r["max"] - r["mean"]]], fmt="o", color="k", ms=4, capsize=4, lw=1.2,
+                        label=label if k == 0 else None, gid=f"reference:{r['env_step']}")
+        if rs:
+            ax.legend(fontsize="x-small", loc="best")
     return fig

@@ -360,7 +360,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in STUDY_REPORTS:
         from roser_lib import findings
-        return findings.main(argv[1:])
+        try:
+            return findings.main(argv[1:])
+        except (ValueError, FileNotFoundError) as err:  # bad input: one clear line, no traceback
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     ap = argparse.ArgumentParser(prog="python -m roser_lib report",
                                  description="Re-analyse the paper's published tables, or report "
                                              "a study's findings (report cpu-dmc --help).")

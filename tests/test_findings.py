@@ -166,8 +166,9 @@ def test_report_cpu_dmc_writes_findings_and_figures(tmp_path, capsys):
     t = pd.read_csv(out / "findings.csv")
     assert len(t) == 21 and _row(t, 1).verdict == "reproduced"
     names = {p.name for p in (out / "figures").glob("*.png")}
-    assert {"curves.png", "scores.png", "task_dots.png", "profiles.png", "os_r_corners.png",
-            "findings_matrix.png", "sign_map.png", "curves_finding1.png"} <= names
+    assert {"curves.png", "scores.png", "scores_final.png", "task_dots.png", "profiles.png", "os_r_corners.png",
+            "findings_matrix.png", "sign_map.png", "curves_finding1.png",
+            "sac_vs_published.png"} <= names
     assert "reproduced" in capsys.readouterr().out
 
 

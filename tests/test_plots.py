@@ -233,3 +233,26 @@ def test_corner_matrix_plot(tmp_path):
     texts = {t.get_gid(): t.get_text() for t in ax.texts}
     assert texts["corner:1,1"].startswith("SAC+OS+R\n0.700")
     assert "+0.300 [+0.100, +0.500] (CI excludes 0)" in ax.get_title()
+
+
+def test_sign_map_plot_marks_unresolved_signs(tmp_path):
+    df = pd.DataFrame(dict(task=["t1", "t2"], method="1. OS improves SAC", reference="SAC",
+                           delta=[0.3, 0.05], sign=[1, 1],
+                           evidence=["CI excludes 0", "CI includes 0"]))
+    fig = plots.sign_map_plot(df)
+    _png(fig, tmp_path, "signs_ns")
+    texts = {t.get_gid(): t.get_text() for t in fig.axes[0].texts}
+    assert texts["sign:t1:1. OS improves SAC"] == "+ 0.30"
+    assert texts["sign:t2:1. OS improves SAC"] == "+ 0.05\nn.s."
+
+
+def test_add_reference_ranges(tmp_path):
+    fig = plots.learning_curves(_curves(), reps=REPS)
+    env = fig.axes[0].get_title()
+    plots.add_reference_ranges(fig, {env: [dict(env_step=2000, min=10.0, mean=50.0, max=90.0)]})
+    _png(fig, tmp_path, "curves_reference")
+    bars = [c for c in fig.axes[0].containers if c.lines[0].get_gid() == "reference:2000"]
+    assert len(bars) == 1
+    assert bars[0].lines[0].get_ydata().tolist() == [50.0]
+    seg = bars[0].lines[2][0].get_segments()[0]
+    assert seg[:, 1].tolist() == [10.0, 90.0]
