@@ -257,7 +257,10 @@ def sign_map_plot(df: pd.DataFrame, tasks=None, title: str | None = None,
     methods = list(dict.fromkeys(df["method"]))
     grid = df.pivot(index="task", columns="method", values="delta").loc[tasks, methods]
     lim = max(float(np.abs(grid.to_numpy(float)).max()), 1e-9)
-    fig, ax = plt.subplots(figsize=(1.5 * len(methods) + 3.0, 0.32 * len(tasks) + 1.6))
+    long = max(map(len, map(str, methods))) > 12  # long labels (finding names) are tilted
+    two_lines = (df["evidence"] == "CI includes 0").any()  # cells with "n.s." need taller rows
+    fig, ax = plt.subplots(figsize=(1.5 * len(methods) + 3.0, (0.6 if two_lines else 0.32)
+                                    * len(tasks) + 1.6 + (1.4 if long else 0)))
     im = ax.imshow(grid.to_numpy(float), cmap="RdBu", vmin=-lim, vmax=lim, aspect="auto")
     fig.colorbar(im, ax=ax, label=label)
     ev = df.set_index(["task", "method"])["evidence"]
@@ -268,7 +271,6 @@ def sign_map_plot(df: pd.DataFrame, tasks=None, title: str | None = None,
             ns = "\nn.s." if ev.get((t, m)) == "CI includes 0" else ""  # sign not resolved
             ax.text(j, i, f"{mark} {abs(v):.2f}{ns}", ha="center", va="center", fontsize="x-small",
                     color="white" if abs(v) > 0.6 * lim else "black", gid=f"sign:{t}:{m}")
-    long = max(map(len, map(str, methods))) > 12  # long labels (finding names) are tilted
     ax.set_xticks(range(len(methods)), methods, rotation=30 if long else 0,
                   ha="right" if long else "center")
     ax.set_yticks(range(len(tasks)), tasks, fontsize="small")
