@@ -222,3 +222,39 @@ def test_checkpoint_is_plain_data_loaded_on_the_cpu_and_moved_to_the_agent(tmp_p
     assert torch.equal(agent.actor.state_dict()["mean.weight"], ckpt["agent"]["actor"]["mean.weight"])
     assert [r for g in agent.noise_generators for r in g.received] == [(torch.device("cpu"), torch.uint8)] * 2
     assert torch.equal(agent.noise_generators[1].get_state(), ckpt["agent"]["noise_generators"][1])
+
+
+cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device (bench/gpu.sh runs these)")
+
+
+@cuda
+def test_cuda_agent_starts_from_the_cpu_parameters_and_trains():
+    cfg = preset("roser", "smoke", env="gym:Pendulum-v1", warmup_steps=0, **{"run.device": "cuda"})
+    gpu = Agent(cfg, OBS, ACT, 0.99, torch.device("cuda"), seeds=[0, 1])
+    cpu = Agent(cfg, OBS, ACT, 0.99, torch.device("cpu"), seeds=[0, 1])
+    for k in range(2):  # initial weights come from CPU generators: identical on every device
+        ref = _member_params(cpu, k)
+        for key, v in _member_params(gpu, k).items():
+            assert torch.equal(v.cpu(), ref[key]), key
+    buf = _filled(gpu)
+    gpu.encoder_burst(buf, 2)
+    metrics = gpu.update(buf, 10, 100)
+    assert all(torch.isfinite(v).all() and v.shape == (2,) for v in metrics.values())
+    assert gpu.act(torch.randn(2, OBS).numpy()).shape == (2, ACT)
+
+
+@cuda
+def test_cuda_run_resumes_from_its_checkpoint(tmp_path):
+    """The CUDA-resume bug of issue 8, end to end: a CUDA run interrupted after a checkpoint resumes."""
+    cfg = preset("sac+os", "smoke", env="gym:Pendulum-v1", total_agent_steps=400, checkpoint_every=100,
+                 **{"run.device": "cuda"})
+    full = train(cfg, out_dir=tmp_path / "full", progress=False, seeds=[0, 1])
+    train(cfg, out_dir=tmp_path / "resumed", progress=False, seeds=[0, 1], _interrupt_at=250)
+    assert (tmp_path / "resumed" / CHECKPOINT).exists()
+    resumed = train(cfg, out_dir=tmp_path / "resumed", progress=False, seeds=[0, 1])
+    for a, b in zip(full, resumed):
+        a, b = _deterministic(a.log), _deterministic(b.log)
+        pd.testing.assert_frame_equal(a.drop(columns="value"), b.drop(columns="value"))
+        np.testing.assert_allclose(a.value, b.value, rtol=RUN_RTOL, atol=1e-4)
+    man = json.loads((tmp_path / "resumed" / "seed0" / "manifest.json").read_text())
+    assert man["segments"] == 2 and man["device"].startswith("cuda")
