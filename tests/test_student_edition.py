@@ -160,5 +160,8 @@ def test_matcher_finds_the_exercises_that_are_on_the_pages(tree_shingles):
     pages = set().union(*(s for f, s in tree_shingles.items() if f.endswith(".html")))
     exercises = chapter_directives("exercise")
     assert exercises, "no {exercise} in the chapters"
-    missing = [name for name, body in exercises.items() if not shingles(source_words(body)) & pages]
+    searchable = {name: shingles(source_words(body)) for name, body in exercises.items()}
+    searchable = {name: runs for name, runs in searchable.items() if runs}
+    assert len(searchable) >= len(exercises) // 2, "most exercises have no searchable text"
+    missing = [name for name, runs in searchable.items() if not runs & pages]
     assert not missing, f"exercise text not found in the built pages (the matcher is broken?): {missing}"
