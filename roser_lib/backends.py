@@ -19,7 +19,6 @@ minutes, far too short for a cell).
 from __future__ import annotations
 
 import csv
-import inspect
 import multiprocessing
 import os
 import signal
@@ -43,7 +42,6 @@ BACKENDS = ("local", "submitit-local", "slurm")
 GENERIC_SUBMITIT = ("timeout_min", "mem_gb", "cpus_per_task", "gpus_per_node", "nodes", "tasks_per_node", "name",
                     "stderr_to_stdout")
 DEFAULT_TIMEOUT_MIN = 1440
-VECTORISED = "seeds" in inspect.signature(train).parameters  # the seed-vectorised trainer (issue 8)
 
 
 @dataclass(frozen=True)
@@ -64,14 +62,10 @@ def _raise_on_sigterm() -> None:
 
 
 def train_cell(cell: Cell, study_dir: Path, configs: list) -> None:
-    """Train the given seeds of a cell; each seed writes ``<cell>/seed<k>/`` as a single run does."""
-    if not configs:
-        return
-    if VECTORISED:  # all seeds in one process, stacked along the member axis
+    """Train the given seeds of a cell in one process (seed-vectorised); seed ``s`` writes
+    ``<cell>/seed<s>/`` exactly as a single run writes its folder."""
+    if configs:
         train(configs[0], out_dir=cell.dir(study_dir), seeds=[c.run.seed for c in configs], progress=False)
-    else:
-        for cfg in configs:
-            train(cfg, out_dir=cell.seed_dir(study_dir, cfg.run.seed), progress=False)
 
 
 def _raise_unless_finished(cell: Cell, study_dir: Path) -> None:

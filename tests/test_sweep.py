@@ -196,25 +196,19 @@ def test_progress_counts_agent_steps_of_all_cells(finished, tmp_path):
         assert progress.n == progress.total and progress.failed == {cells[1].label}
 
 
-def test_the_seed_vectorised_cell_writes_the_same_folders_as_a_loop_of_single_runs(finished, tmp_path, monkeypatch):
-    import roser_lib.backends as backends
+def test_the_seed_vectorised_cell_writes_the_same_folders_as_single_runs(finished, tmp_path):
+    from roser_lib.trainer import train
 
-    if not backends.VECTORISED:
-        pytest.skip("the trainer has no seeds= argument yet (seed-vectorised training)")
-    path, study_dir = finished  # trained by the vectorised call: train(cfg, out_dir=cell, seeds=[0, 1])
-    monkeypatch.setattr(backends, "VECTORISED", False)  # one train(cfg_s, out_dir=cell/seed<s>) per seed
-    assert sweep_main([str(path), "--root", str(tmp_path)]) == 0
-
-    def tree(root):
-        return sorted(str(p.relative_to(root)) for p in (root / "cells").rglob("*") if p.name != "cell.json")
-
-    assert tree(tmp_path / "tiny") == tree(study_dir)
+    path, study_dir = finished  # the cell trained by one call: train(cfg, out_dir=cell, seeds=[0, 1])
+    cell = study_dir / "cells/sac/gym_Pendulum-v1"
+    for cfg in load_study(path).cells()[0].configs:  # what the sweep ran before: one run per seed
+        train(cfg, out_dir=tmp_path / f"seed{cfg.run.seed}", progress=False)
     for seed in (0, 1):
-        run = f"cells/sac/gym_Pendulum-v1/seed{seed}"
-        assert (tmp_path / "tiny" / run / "config.json").read_text() == (study_dir / run / "config.json").read_text()
-        loop, vec = (pd.read_csv(root / run / "log.csv") for root in (tmp_path / "tiny", study_dir))
-        pd.testing.assert_frame_equal(loop[["exp_name", "env_name", "seed", "metric", "agent_step"]],
-                                      vec[["exp_name", "env_name", "seed", "metric", "agent_step"]])
+        single, vec = tmp_path / f"seed{seed}", cell / f"seed{seed}"
+        assert sorted(p.name for p in single.iterdir()) == sorted(p.name for p in vec.iterdir())
+        assert (single / "config.json").read_text() == (vec / "config.json").read_text()
+        keys = ["exp_name", "env_name", "seed", "metric", "agent_step"]
+        pd.testing.assert_frame_equal(pd.read_csv(single / "log.csv")[keys], pd.read_csv(vec / "log.csv")[keys])
 
 
 def test_the_slurm_backend_off_a_cluster_says_so_before_any_cell_starts(tmp_path, capsys):
