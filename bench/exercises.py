@@ -128,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
             entry["full"] = full
         else:
             entry.pop("full", None)
+    entries = dict(sorted(entries.items(), key=lambda kv: (kv[1]["chapter"], kv[0])))   # chapter order
     result = manifest(command=command, assignments=entries)
     write_json(JSON_PATH, result)
     atomic_write_text(JSON_PATH.with_suffix(".md"), markdown(result))

@@ -36,7 +36,8 @@ class ArmsRun:
     """``run(mode, out_dir) -> {"results": long-format DataFrame, "configs": {arm: Config}}``.
 
     ``arms`` maps an arm's name (its ``run.exp_name``) to a preset name; every arm is trained for
-    every seed of the mode's :class:`Budget` into ``out_dir/<arm>/seed<k>/`` (a rerun retrains).
+    every seed of the mode's :class:`Budget` (all seeds in one process) into ``out_dir/<arm>/seed<k>/``
+    (a rerun retrains).
     """
 
     def __init__(self, arms: dict[str, str], budgets: dict[str, Budget], env: str = ENV):
@@ -63,16 +64,12 @@ class ArmsRun:
         return len(self.arms) * len(b.seeds) * b.steps
 
     def __call__(self, mode: str, out_dir: Path) -> dict[str, Any]:
-        from ..config import with_overrides
         from ..trainer import train
 
         b, out_dir = self.budgets[check_mode(mode)], Path(out_dir)
         configs, logs = self.configs(mode), []
-        for arm, cfg in configs.items():
-            for seed in b.seeds:
-                run = train(with_overrides(cfg, {"run.seed": seed}), out_dir / arm / f"seed{seed}",
-                            resume=False, progress=False)
-                logs.append(run.log)
+        for arm, cfg in configs.items():   # all seeds of an arm in one process (out_dir/arm/seed<k>/)
+            logs += [run.log for run in train(cfg, out_dir / arm, resume=False, progress=False, seeds=list(b.seeds))]
         results = pd.concat(logs, ignore_index=True)
         write_summary(out_dir, {"mode": mode, "arms": self.arms, "seeds": list(b.seeds), "steps": b.steps,
                                 "final_eval_return": {f"{arm} seed{seed}": v for (arm, seed), v
