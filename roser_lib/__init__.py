@@ -15,7 +15,7 @@ __version__ = "0.1.0"
 _EXPORTS = {
     "make_env": "envs", "list_envs": "envs",
     "preset": "config", "Config": "config", "diff": "config", "PRESETS": "config",
-    "train": "trainer", "load_run": "trainer", "Run": "trainer",
+    "train": "trainer", "load_run": "trainer", "Run": "trainer", "load_agent": "policy",
     "run_mode": "mode",
 }
 

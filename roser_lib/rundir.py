@@ -125,6 +125,8 @@ def folder_state(folder: str | Path, cfg: Config) -> str:
     present = [name for name in RUN_FILES if (folder / name).exists()]
     if not present:
         return "empty"
+    if present == [CHECKPOINT]:  # the checkpoint records its own config: its loader checks it
+        return "partial"
     if CONFIG not in present:
         raise RunFolderError(f"{folder} holds {', '.join(present)} but no {CONFIG}, so it cannot be told whose "
                              "run they are; use another folder or --force (force=True) to overwrite")

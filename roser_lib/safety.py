@@ -40,13 +40,18 @@ def hint(metric: str) -> str:
 
 
 class DivergedError(RuntimeError):
-    """A run produced a non-finite value. ``details``: agent_step, metric, value, seed, member."""
+    """A run produced a non-finite value. ``details``: agent_step, metric, value, seed, member.
 
-    def __init__(self, step: int, metric: str, value: float, member: int | None = None, seed: int | None = None):
+    ``reason`` replaces ``metric=value`` in the message when no value is to blame directly (the
+    simulator's PhysicsError)."""
+
+    def __init__(self, step: int, metric: str, value: float, member: int | None = None, seed: int | None = None,
+                 reason: str | None = None):
         self.details = {"agent_step": int(step), "metric": metric, "value": float(value), "member": member,
                         "seed": seed}
         who = f" (seed {seed})" if seed is not None else ""
-        super().__init__(f"diverged at agent step {step}: {metric}={value}{who} (try a lower {hint(metric)})")
+        what = reason or f"{metric}={value}"
+        super().__init__(f"diverged at agent step {step}: {what}{who} (try a lower {hint(metric)})")
 
     @property
     def exit_code(self) -> int:
@@ -101,14 +106,22 @@ def check_finite_array(name: str, values, step: int, seeds: list[int] | None = N
 
 
 # ---------------------------------------------------------------------------------- signals
-class Interrupted(Exception):
-    """The run stopped on a signal after writing a checkpoint; ``exit_code`` = 128 + signal."""
+class Interrupted(SystemExit):
+    """The run stopped on a signal after writing a checkpoint; ``exit_code`` = 128 + signal.
 
-    def __init__(self, signum: int, step: int, out_dir=None):
+    A ``SystemExit`` (code 130 or 143), so that a script or a study worker that does not catch it
+    exits with the code a shell and Slurm expect, after its ``finally`` blocks (locks) have run.
+    """
+
+    def __init__(self, signum: int, step: int, out_dir=None, note: str = ""):
         self.signum, self.step, self.out_dir = int(signum), int(step), out_dir
         name = signal.Signals(self.signum).name
         where = f"; the checkpoint in {out_dir} resumes it" if out_dir is not None else ""
-        super().__init__(f"stopped by {name} at agent step {step}{where}")
+        super().__init__(128 + self.signum)
+        self.message = f"stopped by {name} at agent step {step}{where}{note}"
+
+    def __str__(self) -> str:
+        return self.message
 
     @property
     def exit_code(self) -> int:

@@ -70,3 +70,70 @@ def test_sweep_collects_a_long_format_study(tmp_path):
     proc = cli("sweep", "--study", "tiny", "--presets", "sac", "--envs", "gym:Pendulum-v1", "--seeds", "0",
                "--scale", "smoke", "--steps", "150", "--set", "agent.batch_size=8", "--root", str(tmp_path), check=False)
     assert proc.returncode != 0 and "another config" in proc.stderr and "seed0" in proc.stderr
+
+
+# ------------------------------------------------------------------ config from the command line
+def _dry(*args):
+    return cli("train", "--scale", "smoke", *args, "--dry-run")
+
+
+def _field(stdout, key):
+    return next(line.split(None, 1)[1] for line in stdout.splitlines() if line.split()[:1] == [key])
+
+
+def test_set_seed_and_env_work_and_flags_win_over_set_in_any_order():
+    out = _dry("--set", "seed=7", "--set", "env=gym:Pendulum-v1").stdout
+    assert _field(out, "run.seed") == "7" and _field(out, "run.env") == "'gym:Pendulum-v1'"
+    for args in (["--steps", "100", "--set", "total_agent_steps=200"], ["--set", "total_agent_steps=200", "--steps", "100"]):
+        proc = _dry(*args)
+        assert _field(proc.stdout, "run.total_agent_steps") == "100"
+        assert "--steps 100 overrides --set run.total_agent_steps=200" in proc.stderr
+    proc = _dry("--seed", "3", "--set", "run.seed=7")
+    assert _field(proc.stdout, "run.seed") == "3" and "flags win over --set" in proc.stderr
+
+
+def test_the_banner_shows_the_preset_diff_and_every_override():
+    out = _dry("--preset", "roser", "--set", "agent.tau=0.01", "--steps", "120").stdout
+    assert "roser differs from sac in: net.backbone='simba'" in out
+    assert "overrides of preset roser at scale smoke: run.total_agent_steps: 300 -> 120, agent.tau: 0.005 -> 0.01" in out
+    assert "overrides of preset sac at scale smoke: none" in _dry().stdout
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--set", "agent.batch_size=abc"], "agent.batch_size='abc': expected int"),
+    (["--set", "agent.critic_lr=abc"], "agent.critic_lr='abc': expected float"),
+    (["--set", "agent.tau=2"], "agent.tau=2.0 is out of range: valid (0, 1]"),
+    (["--set", "agent.replay_ratio=0.5"], "agent.replay_ratio='0.5': expected int"),
+    (["--set", "buffer_size=4"], "agent.buffer_size=4 is smaller than agent.batch_size=16"),
+])
+def test_bad_values_end_in_a_message_not_a_traceback(args, message):
+    proc = cli("train", "--scale", "smoke", *args, "--dry-run", check=False)
+    assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_train_config_reruns_a_saved_config(tmp_path):
+    saved = tmp_path / "config.json"
+    from roser_lib.config import preset
+    saved.write_text(preset("sac+os", "smoke", env="gym:Pendulum-v1", seed=4).to_json())
+    out = cli("train", "--config", str(saved), "--set", "agent.tau=0.01", "--dry-run").stdout
+    assert _field(out, "run.exp_name") == "'sac+os'" and _field(out, "run.seed") == "4"
+    assert f"overrides of {saved}: agent.tau: 0.005 -> 0.01" in out
+    assert _field(cli("train", "--config", str(tmp_path), "--dry-run").stdout, "net.backbone") == "'simba'"
+    proc = cli("train", "--config", str(saved), "--preset", "roser", "--dry-run", check=False)
+    assert proc.returncode == 2 and "--config FILE already fixes the preset" in proc.stderr
+
+
+def test_an_alias_preset_is_its_canonical_preset():
+    proc = _dry("--preset", "sac+os+rstar+relo")
+    assert "preset sac+os+rstar+relo is roser(p)" in proc.stderr and _field(proc.stdout, "run.exp_name") == "'roser(p)'"
+
+
+def test_train_help_lists_every_config_field_with_type_default_and_meaning():
+    from roser_lib.config import FIELDS
+
+    text = cli("train", "--help").stdout
+    for key in FIELDS:
+        assert key in text, key
+    line = next(ln for ln in text.splitlines() if ln.split()[:1] == ["agent.discount"])
+    assert "float | None" in line and "None" in line and "TD-MPC2" in line and "(0, 1) or None" in line
+    assert "flags" in text and "--set" in text  # the precedence is documented where it applies

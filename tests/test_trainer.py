@@ -64,7 +64,7 @@ def test_killed_and_resumed_run_gives_the_uninterrupted_log(tmp_path, name):
 def test_resume_refuses_a_checkpoint_from_another_config(tmp_path):
     cfg = preset("sac", "smoke", env="gym:Pendulum-v1", total_agent_steps=400, checkpoint_every=100)
     train(cfg, out_dir=tmp_path, progress=False, _interrupt_at=300)
-    with pytest.raises(ValueError, match="different config"):
+    with pytest.raises(ValueError, match=r"another config \(run.seed: 0 there, 9 now\)"):
         train(preset("sac", "smoke", env="gym:Pendulum-v1", seed=9, total_agent_steps=400, checkpoint_every=100),
               out_dir=tmp_path, progress=False)
 
