@@ -66,16 +66,19 @@ def _maxrss_mb() -> float:
 
 # ------------------------------------------------------------------------------ subprocess side
 def _synthetic_state(n: int, obs_dim: int, act_dim: int, capacity: int, prioritised: bool) -> dict:
+    """A filled one-member replay state in ``ReplayBuffer.state_dict`` format (member axis first)."""
     import torch
     g = torch.Generator().manual_seed(0)
-    truncated = torch.zeros(n, dtype=torch.bool)
-    truncated[EPISODE - 1::EPISODE] = True
-    return {"obs": torch.randn(n, obs_dim, generator=g), "next_obs": torch.randn(n, obs_dim, generator=g),
-            "action": torch.rand(n, act_dim, generator=g) * 2 - 1, "reward": torch.rand(n, generator=g),
-            "terminated": torch.zeros(n, dtype=torch.bool), "truncated": truncated,
-            "priority": (torch.rand(n, generator=g, dtype=torch.float64) * 2 + 0.01),
+    truncated = torch.zeros(1, n, dtype=torch.bool)
+    truncated[:, EPISODE - 1::EPISODE] = True
+    return {"obs": torch.randn(1, n, obs_dim, generator=g), "next_obs": torch.randn(1, n, obs_dim, generator=g),
+            "action": torch.rand(1, n, act_dim, generator=g) * 2 - 1, "reward": torch.rand(1, n, generator=g),
+            "terminated": torch.zeros(1, n, dtype=torch.bool), "truncated": truncated,
+            "priority": (torch.rand(1, n, generator=g, dtype=torch.float64) * 2 + 0.01),
             "obs_dim": obs_dim, "act_dim": act_dim, "capacity": capacity, "prioritised": prioritised,
-            "ptr": n % capacity, "size": n, "max_priority": 2.01,
+            "n_members": 1, "ptr": n % capacity, "size": n,
+            "max_priority": torch.tensor([2.01], dtype=torch.float64),
+            "generator_states": [torch.Generator().manual_seed(1).get_state()],
             "zero_priority_written": False}
 
 
@@ -141,7 +144,7 @@ def worker(name: str, scale: str, device_name: str, a: argparse.Namespace) -> di
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats()
     agent = Agent(cfg, obs_dim, act_dim, 0.99, device)
-    buffer = ReplayBuffer(obs_dim, act_dim, fill, device=device, prioritised=cfg.prioritised)
+    buffer = agent.make_buffer(fill)
     state = _synthetic_state(fill, obs_dim, act_dim, fill, cfg.prioritised)
     buffer.load_state_dict(state)
     del state
@@ -208,8 +211,8 @@ def sampling_worker(sizes: list[int], a: argparse.Namespace) -> list[dict]:
     for n in sizes:
         buf = ReplayBuffer(obs_dim, act_dim, n, prioritised=True)
         buf.load_state_dict(_synthetic_state(n, obs_dim, act_dim, n, True))
-        idx = torch.randint(0, n, (batch,))
-        prio = torch.rand(batch, dtype=torch.float64) + 0.01
+        idx = torch.randint(0, n, (1, batch))
+        prio = torch.rand(1, batch, dtype=torch.float64) + 0.01
 
         def prioritised():
             buf.update_priorities(idx, prio)
