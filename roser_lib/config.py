@@ -16,6 +16,12 @@ Scales:
   50k-step ``roser`` run fits in 15 minutes on one CPU core (``bench/components.py --roser-50k``).
   Every preset gets the same scale changes, so the components, the thing the book compares, are
   exactly the paper's.
+* ``fidelity``: ``demo`` with the networks and batches widened to 256 (actor, critic, encoder
+  hidden, zs and zsa 256, za 128, batch 256 for the RL and the encoder updates): the candidate
+  scale of the cpu-dmc study, chosen by SAC fidelity rather than by whether components help (issue
+  9: at demo width our SAC ends far below published SACs on walker-walk; the pilot compares this
+  scale's SAC at 100k env steps with the published range, ``bench/sac_fidelity.py``,
+  ``data/runs/cpu-dmc/README.md``). Sizes only; budgets and learning rates are demo's.
 * ``smoke``: seconds; numbers are meaningless. Used by tests, CI and nbval.
 """
 from __future__ import annotations
@@ -30,7 +36,7 @@ import typing
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-SCALES = ("paper", "demo", "smoke")
+SCALES = ("paper", "fidelity", "demo", "smoke")
 ALGOS = ("sac", "ddpg")
 BACKBONES = ("mlp", "simba")
 REPRESENTATIONS = ("none", "mrq")
@@ -456,6 +462,17 @@ SCALE_OVERRIDES: dict[str, dict[str, Any]] = {
         "net.critic_hidden": 64, "net.actor_hidden": 64, "net.critic_blocks": 1,
         "rep.zs_dim": 64, "rep.za_dim": 32, "rep.zsa_dim": 64, "rep.hidden": 64,
         "rep.batch_size": 64, "rep.lr": 3e-4, "rep.replay_ratio": 0.5,
+    },
+    # demo's budgets and learning rates, sizes widened (see the module docstring)
+    "fidelity": {
+        "run.total_agent_steps": 50_000, "run.eval_every": 2_500, "run.eval_episodes": 5,
+        "run.log_every": 500, "run.checkpoint_every": 10_000,
+        "agent.batch_size": 256, "agent.replay_ratio": 1, "agent.warmup_steps": 2_000,
+        "agent.buffer_size": 200_000, "agent.actor_lr": 3e-4, "agent.critic_lr": 3e-4,
+        "agent.temperature_lr": 3e-4,
+        "net.critic_hidden": 256, "net.actor_hidden": 256, "net.critic_blocks": 1,
+        "rep.zs_dim": 256, "rep.za_dim": 128, "rep.zsa_dim": 256, "rep.hidden": 256,
+        "rep.batch_size": 256, "rep.lr": 3e-4, "rep.replay_ratio": 0.5,
     },
     "smoke": {
         "run.total_agent_steps": 300, "run.eval_every": 150, "run.eval_episodes": 1,
