@@ -99,9 +99,8 @@ def _cmd_train(args) -> int:
     print_banner(cfg, reference, what, scale)
     if args.dry_run:
         return 0
-    kwargs = {"force": True} if args.force else {}
     try:
-        run = train(cfg, out_dir=args.out, resume=not args.no_resume, **kwargs)
+        run = train(cfg, out_dir=args.out, resume=not args.no_resume, force=args.force)
     except Interrupted as err:
         print(f"{err}\nresume with: {resume_command(args.argv)}", file=sys.stderr)
         return err.exit_code
@@ -109,8 +108,7 @@ def _cmd_train(args) -> int:
         where = f"; {Path(args.out) / 'failed.json'} records it" if args.out else ""
         print(f"error: {err}{where}", file=sys.stderr)
         return err.exit_code
-    if run.extra.get("skipped"):
-        print(f"skipped: {run.out_dir} already holds a finished run of this config (--force retrains it)")
+    if run.extra.get("skipped"):  # train() said so
         return 0
     evals = run.metric("eval_return")
     final = evals.value.iloc[-1] if len(evals) else float("nan")
@@ -151,10 +149,12 @@ def _cmd_presets(args) -> int:
             print(f"\nscale {args.scale} changes: " + ", ".join(f"{k}={v!r}" for k, v in scaled.items()))
         return 0
     base = preset("sac", args.scale)
-    width = max(map(len, PRESETS))
+    width = max(map(len, PRESET_CHOICES))
     for name in PRESETS:
         changes = {k: v[1] for k, v in diff(base, preset(name, args.scale)).items() if k != "run.exp_name"}
         print(f"{name:<{width}}  " + (", ".join(f"{k}={v!r}" for k, v in changes.items()) or "(the baseline)"))
+    for alias, name in PRESET_ALIASES.items():
+        print(f"{alias:<{width}}  = {name} (another name for the same config)")
     return 0
 
 

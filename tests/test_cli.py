@@ -28,6 +28,16 @@ def test_train_writes_log_config_and_manifest(tmp_path):
     assert config["rep"]["update_every"] == 50 and config["run"]["total_agent_steps"] == 250
     manifest = json.loads((out / "manifest.json").read_text())
     assert {"command", "git_commit", "versions", "hardware", "config_hash", "wall_time_s"} <= set(manifest)
+    assert (out / "agent.pt").exists() and not (out / "checkpoint.pt").exists()
+    # the same command again: skipped (exit 0, said so); another config into the same folder: refused
+    same = ["train", "--preset", "roser", "--env", "gym:Pendulum-v1", "--seed", "2", "--steps", "250", "--scale",
+            "smoke", "--out", str(out), "--set", "rep.update_every=50", "--set", "eval_every=125"]
+    before = (out / "log.csv").read_bytes()
+    assert "already there; skipped" in cli(*same).stdout
+    assert (out / "log.csv").read_bytes() == before  # untouched
+    proc = cli(*same, "--set", "agent.tau=0.01", check=False)
+    assert proc.returncode == 2 and "another config (agent.tau: 0.005 there, 0.01 now)" in proc.stderr
+    assert "--force" in proc.stderr
 
 
 @pytest.mark.parametrize("args, message", [
@@ -48,6 +58,7 @@ def test_presets_lists_every_variant_as_a_diff():
     assert "sac  " in out and "(the baseline)" in out
     roser = next(line for line in out.splitlines() if line.startswith("roser "))
     assert "rep.bypass=True" in roser and "replay.alpha_schedule='u2p'" in roser
+    assert "sac+os+rstar+uniform" in out and "= sac+os+rstar (another name for the same config)" in out
     assert "agent.batch_size" in cli("presets", "--fields").stdout
 
 
@@ -137,3 +148,19 @@ def test_train_help_lists_every_config_field_with_type_default_and_meaning():
     line = next(ln for ln in text.splitlines() if ln.split()[:1] == ["agent.discount"])
     assert "float | None" in line and "None" in line and "TD-MPC2" in line and "(0, 1) or None" in line
     assert "flags" in text and "--set" in text  # the precedence is documented where it applies
+
+
+def test_a_diverged_run_exits_3_with_the_message(monkeypatch, capsys, tmp_path):
+    from roser_lib import cli as cli_module
+    from roser_lib import trainer
+    from roser_lib.safety import DivergedError
+
+    def diverging(cfg, **kwargs):
+        raise DivergedError(1200, "critic_loss", float("nan"), member=0, seed=cfg.run.seed)
+
+    monkeypatch.setattr(trainer, "train", diverging)
+    code = cli_module.main(["train", "--scale", "smoke", "--seed", "4", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 3
+    assert "error: diverged at agent step 1200: critic_loss=nan (seed 4) (try a lower agent.critic_lr)" in err
+    assert "failed.json records it" in err

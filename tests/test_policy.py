@@ -82,6 +82,7 @@ def _headless_gl() -> str | None:
     return None
 
 
+@pytest.mark.slow
 def test_eval_cli_writes_a_video_of_the_episode(tmp_path):
     pytest.importorskip("imageio_ffmpeg", reason="imageio-ffmpeg is not installed (extra 'video')")
     backend = _headless_gl()

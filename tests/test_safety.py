@@ -194,6 +194,7 @@ def test_a_locked_run_folder_stops_a_second_writer(tmp_path):
     assert not (tmp_path / "config.json").exists()
 
 
+@pytest.mark.slow
 def test_sigterm_checkpoints_at_the_next_safe_point_and_exits_143(tmp_path):
     out = tmp_path / "run"
     args = ["train", "--scale", "smoke", "--env", "gym:InvertedPendulum-v5", "--steps", "20000", "--out", str(out),
