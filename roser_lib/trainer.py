@@ -36,7 +36,6 @@ Numbered details (the book's implementation-details boxes cite these):
 """
 from __future__ import annotations
 
-import io
 import os
 import random
 import time
@@ -54,13 +53,13 @@ from .config import Config, validate
 from .envs import discount_heuristic, episode_agent_steps, make_env
 from .locks import RunLock
 from .policy import load_agent, save_agent
-from .provenance import atomic_write_bytes, atomic_write_text, manifest, write_json
+from .provenance import atomic_write_text, manifest, write_json
+from . import rundir
 from .rundir import (AGENT, LOG_COLUMNS, LogFile, RunFolderError, check_finished, prepare_run_folder,
                      read_config, read_json, read_log, write_failed)
 from .safety import CheckpointClock, DivergedError, Interrupted, StopSignals, check_finite, check_finite_array
 
 CHECKPOINT = "checkpoint.pt"
-CHECKPOINT_FORMAT = "roser_lib-checkpoint-2"
 
 
 @dataclass
@@ -217,24 +216,17 @@ def write_manifests(members: list[_Seed], **common) -> None:
 
 
 # ------------------------------------------------------------------ checkpoints
-def save_checkpoint(path: Path, state: dict) -> None:
-    buf = io.BytesIO()
-    torch.save({"format": CHECKPOINT_FORMAT, **state}, buf)
-    atomic_write_bytes(path, buf.getvalue())
-
-
 def load_checkpoint(path: Path, configs: list[Config], seeds: list[int]) -> dict:
-    """Read a checkpoint onto the CPU with ``weights_only=True`` (plain data only, no code is
-    unpickled) and check that it belongs to these configs and seeds. The caller copies tensors
-    to the device (module/optimiser ``load_state_dict`` do); RNG states stay on the CPU."""
+    """Read a trainer checkpoint with :func:`roser_lib.rundir.load_checkpoint` (CPU,
+    ``weights_only=True``, the project's format tag) and check that it belongs to these configs
+    and seeds. The caller copies tensors to the device (module/optimiser ``load_state_dict`` do);
+    RNG states stay on the CPU, which is what ``torch.set_rng_state`` needs."""
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-        if ckpt.get("format") != CHECKPOINT_FORMAT:
-            raise ValueError(f"format {ckpt.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
+        ckpt = rundir.load_checkpoint(path)
         saved_configs, saved_seeds = ckpt["configs"], ckpt["seeds"]
-    except Exception as err:  # truncated, corrupt, old or foreign file: say which and what to do
+    except (ValueError, KeyError) as err:  # truncated, corrupt, old or foreign file: say which and what to do
         raise ValueError(f"{path} is not a readable roser_lib checkpoint ({type(err).__name__}: "
-                         f"{err}); delete it or pass resume=False / --no-resume") from err
+                         f"{err})") from err
     if list(saved_seeds) != list(seeds):
         raise ValueError(f"{path} was written by a different config: it holds seeds {list(saved_seeds)}, not "
                          f"{list(seeds)}; use another --out or resume=False")
@@ -380,7 +372,7 @@ def _train(config: Config, out_dir: Path | None, resume: bool, progress: bool, s
     clock = CheckpointClock(cfg.run.checkpoint_every, cfg.run.checkpoint_minutes, step=t)
 
     def checkpoint() -> None:
-        save_checkpoint(ckpt_path, {
+        rundir.save_checkpoint(ckpt_path, {
             "configs": [c.to_dict() for c in configs], "seeds": seeds, "agent": agent.state_dict(),
             "buffer": buffer.state_dict(), "t": t, "eval_index": eval_index, "segments": segments,
             "members": [{"rng": m.rng.bit_generator.state, "env_steps": m.env_steps, "log_rows": m.log.rows}
