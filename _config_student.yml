@@ -122,4 +122,4 @@ sphinx:
     # Cross-references inside docstrings (types from torch/pandas/gymnasium, private names) resolve
     # where they can; -n must not fail the book on the rest. Chapter references stay nitpicky.
     nitpick_ignore_regex:
-      - ["py:.*", ".*"]
+      - ["py:.*", "(?s).*"]  # (?s): a role split over two docstring lines has a newline in its target

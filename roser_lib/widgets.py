@@ -263,7 +263,8 @@ def rsnorm_explorer():
     """Sliders for the stream's scale, drift and noise over :func:`rsnorm_figure`."""
     w = _ipywidgets()
     return w.interactive(lambda scale, drift, noise: _show(rsnorm_figure(500, scale, drift, noise)),
-                         scale=w.FloatLogSlider(10.0, base=10, min=-1, max=3, description="scale"),
+                         # FloatSlider, not FloatLogSlider: an executed FloatLogSlider interactive stalled nbclient
+                         scale=w.FloatSlider(10.0, min=0.1, max=1000.0, step=0.1, description="scale"),
                          drift=w.FloatSlider(5.0, min=0.0, max=20.0, step=0.5, description="drift"),
                          noise=w.FloatSlider(1.0, min=0.0, max=3.0, step=0.1, description="noise"))
 
