@@ -387,6 +387,9 @@ class Agent:
                 self.encoder_opt.zero_grad(set_to_none=True)
                 loss.backward()
                 self.encoder_opt.step()
+        # the frozen encoder between bursts carries no stale gradient (a later unfreeze, or a
+        # gradient-norm log, must not see the last burst's)
+        self.encoder_opt.zero_grad(set_to_none=True)
         return metrics
 
     # ------------------------------------------------------------------ checkpointing
