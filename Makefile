@@ -149,7 +149,7 @@ test-student: venv
 	$(PY) scripts/student_toc.py _toc.yml $(STUDENT_TOC)
 	ROSER_MODE=smoke $(JB) build $(JB_FLAGS) --config _config_student.yml --toc $(STUDENT_TOC) --path-output _build/student-smoke .
 	$(call say,"no solution text, page source or remote load in the student edition")
-	ROSER_STUDENT_HTML=_build/student-smoke/_build/html ROSER_BUILT_HTML=_build/student-smoke/_build/html \
+	ROSER_STUDENT_HTML=_build/student-smoke/_build/html ROSER_BUILT_HTML=_build/student-smoke/_build/html ROSER_FULL_HTML=_build/smoke/_build/html \
 	  ROSER_MODE=smoke $(PY) -m pytest -p no:cacheprovider tests/test_student_edition.py tests/test_offline.py
 
 # ---------------------------------------------------------------- browser check (not part of CI)

@@ -144,10 +144,26 @@ def test_no_chapter_source_in_the_tree(tree):
         "the theme's download button is on (html_theme_options.use_download_button: false)"
 
 
+def public_shingles() -> set:
+    """Runs of words the student edition may show although a solution contains them too: the
+    chapters' text outside their solution fences, the book's other pages (the instructor guide
+    excepted) and roser_lib's source (chapters display its code, the API page its docstrings)."""
+    texts = []
+    for path in sorted((ROOT / "notebooks").glob("*.md")):
+        text = path.read_text(encoding="utf-8")
+        for _, body in directive_bodies(text, "solution"):
+            text = text.replace(body, CUT)
+        texts.append(source_words(text))
+    texts += [source_words(p.read_text(encoding="utf-8")) for p in sorted((ROOT / "book").rglob("*.md"))
+              if "instructor" not in p.relative_to(ROOT / "book").parts]
+    texts += [_words(p.read_text(encoding="utf-8")) for p in sorted((ROOT / "roser_lib").rglob("*.py"))]
+    return set().union(*(shingles(t) for t in texts))
+
+
 def test_no_solution_text_anywhere_in_the_tree(tree_shingles):
-    leaks = []
+    leaks, public = [], public_shingles()
     for name, body in chapter_directives("solution").items():
-        runs = shingles(source_words(body))
+        runs = shingles(source_words(body)) - public  # text that only the solution has
         where = sorted(f for f, s in tree_shingles.items() if runs & s)
         if where:
             example = " ".join(next(iter(runs & tree_shingles[where[0]])))
@@ -165,3 +181,20 @@ def test_matcher_finds_the_exercises_that_are_on_the_pages(tree_shingles):
     assert len(searchable) >= len(exercises) // 2, "most exercises have no searchable text"
     missing = [name for name, runs in searchable.items() if not runs & pages]
     assert not missing, f"exercise text not found in the built pages (the matcher is broken?): {missing}"
+
+
+def test_matcher_finds_the_solutions_in_the_edition_that_shows_them():
+    """Positive control on the real solutions: in the book with solutions (``ROSER_FULL_HTML``,
+    ``make test-student`` passes the smoke book) the same search finds every solution."""
+    value = os.environ.get("ROSER_FULL_HTML", "").strip()
+    if not value:
+        pytest.skip("ROSER_FULL_HTML is not set (make test-student sets it to the smoke book)")
+    full = Path(value) if Path(value).is_absolute() else ROOT / value
+    if not (full / "index.html").is_file():
+        pytest.skip(f"ROSER_FULL_HTML={value}: no built book there (make test-book builds it)")
+    shown = set().union(*(shingles(page_words(p.read_text(encoding="utf-8", errors="replace")))
+                          for p in full.rglob("*.html")))
+    public = public_shingles()
+    solutions = {n: shingles(source_words(b)) - public for n, b in chapter_directives("solution").items()}
+    unfound = [n for n, runs in solutions.items() if not runs & shown]
+    assert not unfound, f"solutions not found in the book that shows them (the search is broken?): {unfound}"
