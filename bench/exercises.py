@@ -16,7 +16,6 @@ assignment's ``run`` states its work per mode (``run.work(mode)``, in ``run.work
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 import shlex
 import shutil
@@ -34,17 +33,11 @@ MEASURED_MODES = ("smoke", "book")
 
 
 def all_assignments() -> dict:
-    """{label: Assignment} over every chapter's check module, in chapter order."""
+    """Every chapter's ASSIGNMENTS, in chapter order, keyed by exercise label."""
+    from roser_lib.exercises import assignments_by_chapter
     out = {}
-    for path in sorted((REPO_ROOT / "notebooks").glob("[0-9][0-9]_*.md")):
-        name = f"roser_lib.exercises.ch{path.stem[:2]}"
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as err:
-            if err.name != name:
-                raise
-            continue
-        out.update(getattr(module, "ASSIGNMENTS", {}))
+    for registry in assignments_by_chapter(REPO_ROOT / "notebooks").values():
+        out.update(registry)
     return out
 
 

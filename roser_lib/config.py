@@ -451,29 +451,23 @@ def canonical_preset(name: str) -> str:
 
 
 # What each scale changes relative to the paper's tables: sizes and budgets only, never methods.
+_DEMO: dict[str, Any] = {
+    "run.total_agent_steps": 50_000, "run.eval_every": 2_500, "run.eval_episodes": 5,
+    "run.log_every": 500, "run.checkpoint_every": 10_000,
+    "agent.batch_size": 64, "agent.replay_ratio": 1, "agent.warmup_steps": 2_000,
+    "agent.buffer_size": 200_000, "agent.actor_lr": 3e-4, "agent.critic_lr": 3e-4,
+    "agent.temperature_lr": 3e-4,
+    "net.critic_hidden": 64, "net.actor_hidden": 64, "net.critic_blocks": 1,
+    "rep.zs_dim": 64, "rep.za_dim": 32, "rep.zsa_dim": 64, "rep.hidden": 64,
+    "rep.batch_size": 64, "rep.lr": 3e-4, "rep.replay_ratio": 0.5,
+}
 SCALE_OVERRIDES: dict[str, dict[str, Any]] = {
     "paper": {},
-    "demo": {
-        "run.total_agent_steps": 50_000, "run.eval_every": 2_500, "run.eval_episodes": 5,
-        "run.log_every": 500, "run.checkpoint_every": 10_000,
-        "agent.batch_size": 64, "agent.replay_ratio": 1, "agent.warmup_steps": 2_000,
-        "agent.buffer_size": 200_000, "agent.actor_lr": 3e-4, "agent.critic_lr": 3e-4,
-        "agent.temperature_lr": 3e-4,
-        "net.critic_hidden": 64, "net.actor_hidden": 64, "net.critic_blocks": 1,
-        "rep.zs_dim": 64, "rep.za_dim": 32, "rep.zsa_dim": 64, "rep.hidden": 64,
-        "rep.batch_size": 64, "rep.lr": 3e-4, "rep.replay_ratio": 0.5,
-    },
     # demo's budgets and learning rates, sizes widened (see the module docstring)
-    "fidelity": {
-        "run.total_agent_steps": 50_000, "run.eval_every": 2_500, "run.eval_episodes": 5,
-        "run.log_every": 500, "run.checkpoint_every": 10_000,
-        "agent.batch_size": 256, "agent.replay_ratio": 1, "agent.warmup_steps": 2_000,
-        "agent.buffer_size": 200_000, "agent.actor_lr": 3e-4, "agent.critic_lr": 3e-4,
-        "agent.temperature_lr": 3e-4,
-        "net.critic_hidden": 256, "net.actor_hidden": 256, "net.critic_blocks": 1,
-        "rep.zs_dim": 256, "rep.za_dim": 128, "rep.zsa_dim": 256, "rep.hidden": 256,
-        "rep.batch_size": 256, "rep.lr": 3e-4, "rep.replay_ratio": 0.5,
-    },
+    "fidelity": {**_DEMO, "agent.batch_size": 256, "net.critic_hidden": 256, "net.actor_hidden": 256,
+                 "rep.zs_dim": 256, "rep.za_dim": 128, "rep.zsa_dim": 256, "rep.hidden": 256,
+                 "rep.batch_size": 256},
+    "demo": _DEMO,
     "smoke": {
         "run.total_agent_steps": 300, "run.eval_every": 150, "run.eval_episodes": 1,
         "run.log_every": 50, "run.checkpoint_every": 100,

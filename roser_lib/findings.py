@@ -303,8 +303,6 @@ def write_figures(results: pd.DataFrame, design: dict, table: pd.DataFrame,
     """The chapters' figures as PNGs in ``out``: learning curves (all variants and per finding),
     score intervals, per-task dots, performance profiles, the OS x R corner matrix, the findings
     matrix and the per-task sign map. Figures that need missing cells are skipped."""
-    import matplotlib.pyplot as plt
-
     from roser_lib import plots
     out.mkdir(parents=True, exist_ok=True)
     runs = run_scores(results)
@@ -364,13 +362,7 @@ def write_figures(results: pd.DataFrame, design: dict, table: pd.DataFrame,
                              delta=per_task["estimate"], reference="the claim's baseline")
         figs["sign_map"] = plots.sign_map_plot(sm, tasks=envs, label="contrast (score / 1000)",
                                                title="Per-task sign of each finding's contrast")
-    paths = []
-    for name, fig in figs.items():
-        path = out / f"{name}.png"
-        fig.savefig(path)
-        plt.close(fig)
-        paths.append(path)
-    return paths
+    return plots.save_figures(figs, out)
 
 
 def main(argv: list[str] | None = None) -> int:

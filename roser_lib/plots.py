@@ -31,6 +31,20 @@ METRIC_LABELS = {"eval_return": "evaluation return", "eval_success": "evaluation
                  "normalised": "normalised score"}
 
 
+def save_figures(figs: dict, out) -> list:
+    """Save ``{name: figure}`` as ``out/<name>.png``, close each figure, return the paths."""
+    from pathlib import Path
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, fig in figs.items():
+        path = out / f"{name}.png"
+        fig.savefig(path)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
 def set_style() -> None:
     """The book's style: seaborn whitegrid, notebook context, the method palette first."""
     sns.set_theme(context="notebook", style="whitegrid",

@@ -316,8 +316,6 @@ def format_report(res: dict) -> str:
 
 def write_figures(res: dict, out: Path) -> list[Path]:
     """Render the report's figures as PNGs into ``out``; returns the paths."""
-    import matplotlib.pyplot as plt
-
     from roser_lib import plots
     out.mkdir(parents=True, exist_ok=True)
     reps = res["meta"]["reps"]
@@ -345,13 +343,7 @@ def write_figures(res: dict, out: Path) -> list[Path]:
                                      xlabel="ROSER / Naive Stack - 1 (%)"),
     }
     figs["gains"].axes[0].axvline(res["meta"]["abstract_gain_pct"], color="k", ls="--", lw=1)
-    paths = []
-    for name, fig in figs.items():
-        path = out / f"{name}.png"
-        fig.savefig(path)
-        plt.close(fig)
-        paths.append(path)
-    return paths
+    return plots.save_figures(figs, out)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,7 +8,6 @@ A solution ends with its check's ``.require()``, so a failing check fails the te
 """
 from __future__ import annotations
 
-import importlib
 import os
 import re
 import subprocess
@@ -76,17 +75,8 @@ def _solutions() -> list:
 
 def _assignments() -> dict[str, dict]:
     """{chapter stem: ASSIGNMENTS} of every roser_lib.exercises.chNN module."""
-    out = {}
-    for path in CHAPTERS:
-        name = f"roser_lib.exercises.ch{path.stem[:2]}"
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as err:
-            if err.name != name:
-                raise
-            continue
-        out[path.stem] = getattr(module, "ASSIGNMENTS", {})
-    return out
+    from roser_lib.exercises import assignments_by_chapter
+    return assignments_by_chapter(REPO / "notebooks")
 
 
 @pytest.mark.parametrize("path,solution", _solutions())

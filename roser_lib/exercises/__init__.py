@@ -8,6 +8,7 @@ package unchanged.
 """
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -60,3 +61,20 @@ class Assignment:
     check: Callable[..., CheckResult]
     wrong_answers: tuple[str, ...] = field(default_factory=tuple)  # common wrong answers (instructor guide)
     rubric: tuple[str, ...] = field(default_factory=tuple)         # grading rubric lines
+
+
+def assignments_by_chapter(notebooks: Path | None = None) -> dict[str, dict[str, Assignment]]:
+    """``{chapter stem: ASSIGNMENTS}`` of every ``roser_lib.exercises.chNN`` module that has a
+    chapter ``notebooks/NN_*.md`` (chapters without a check module are skipped)."""
+    folder = notebooks or Path(__file__).resolve().parents[2] / "notebooks"
+    out = {}
+    for path in sorted(folder.glob("[0-9][0-9]_*.md")):
+        name = f"{__name__}.ch{path.stem[:2]}"
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as err:
+            if err.name != name:
+                raise
+            continue
+        out[path.stem] = getattr(module, "ASSIGNMENTS", {})
+    return out
