@@ -142,13 +142,13 @@ test-built: venv
 # cache of the smoke book that test-book has just built from the same sources (when present), so
 # the chapters are not executed twice; without it they are executed here.
 test-student: venv
-	$(call say,"student edition, smoke mode: _build/student-smoke/_build/html")
+	$(call say,"student edition in smoke mode: _build/student-smoke/_build/html")
 	rm -rf _build/student-smoke
 	mkdir -p _build/student-smoke/_build
 	if [ -d _build/smoke/_build/.jupyter_cache ]; then cp -r _build/smoke/_build/.jupyter_cache _build/student-smoke/_build/; fi
 	$(PY) scripts/student_toc.py _toc.yml $(STUDENT_TOC)
 	ROSER_MODE=smoke $(JB) build $(JB_FLAGS) --config _config_student.yml --toc $(STUDENT_TOC) --path-output _build/student-smoke .
-	$(call say,"no solution text, page source or remote load in the student edition")
+	$(call say,"no solution text or page source or remote load in the student edition")
 	ROSER_STUDENT_HTML=_build/student-smoke/_build/html ROSER_BUILT_HTML=_build/student-smoke/_build/html ROSER_FULL_HTML=_build/smoke/_build/html \
 	  ROSER_MODE=smoke $(PY) -m pytest -p no:cacheprovider tests/test_student_edition.py tests/test_offline.py
 
