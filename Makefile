@@ -117,7 +117,9 @@ test: venv
 
 test-unit: venv
 	$(call say,"unit and CLI smoke tests: pytest tests (ROSER_MODE=smoke)")
-	ROSER_MODE=smoke $(PY) -m pytest tests
+	ROSER_MODE=smoke $(PY) -m pytest tests --ignore=tests/test_sweep.py
+	$(call say,"study sweeps in a pytest process of their own (submitit's process pool and log handlers)")
+	ROSER_MODE=smoke $(PY) -m pytest tests/test_sweep.py
 
 test-nbval: venv
 	$(call say,"converting notebooks/*.md to _build/nbval/*.ipynb (jupytext)")
