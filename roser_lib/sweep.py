@@ -35,8 +35,23 @@ def validate_envs(study: Study, cells) -> None:
         make_env(env, seed=0, action_repeat=cfg.run.action_repeat).close()
 
 
-def plan(study: Study, study_dir: Path) -> tuple[list, list]:
-    """Split the cells into (finished, to run); a stale or damaged run anywhere stops the sweep here."""
+def select(study: Study, presets: list[str] | None, envs: list[str] | None) -> set[tuple[str, str]] | None:
+    """The (preset, env) pairs a study file's ``--presets``/``--envs`` pick (None: every cell).
+
+    Selection only chooses what runs now (the pilot's SAC cells first, say); collection still
+    covers the whole grid, so the manifest says which cells are done."""
+    if not presets and not envs:
+        return None
+    for given, valid, what in ((presets, study.presets, "presets"), (envs, study.envs, "envs")):
+        bad = [v for v in given or [] if v not in valid]
+        if bad:
+            raise ValueError(f"--{what} {bad} not in study {study.name!r}; valid choices: {', '.join(valid)}")
+    return {(p, e) for p in (presets or study.presets) for e in (envs or study.envs)}
+
+
+def plan(study: Study, study_dir: Path, only: set[tuple[str, str]] | None = None) -> tuple[list, list]:
+    """Split the cells into (finished, to run); a stale or damaged run anywhere stops the sweep here.
+    With ``only``, cells outside it are left out of the to-run list (finished ones still count)."""
     cells = study.cells()
     done, todo, problems = [], [], []
     for cell in cells:
@@ -49,18 +64,22 @@ def plan(study: Study, study_dir: Path) -> tuple[list, list]:
     if problems:
         raise ValueError("the study folder holds runs that cannot be reused; nothing was started:\n  "
                          + "\n  ".join(problems))
+    if only is not None:
+        todo = [c for c in todo if (c.preset, c.env) in only]
     return done, todo
 
 
 def run_study(study: Study, root: str | Path | None = None, backend: str = "local", workers: int = 1,
               collect_only: bool = False, slurm: dict | None = None, wait_for_jobs: bool = True,
-              command: str | None = None, collection_command: str | None = None) -> int:
-    """Run and collect a study; return the exit status (0 all finished, 1 otherwise)."""
+              command: str | None = None, collection_command: str | None = None,
+              only: set[tuple[str, str]] | None = None) -> int:
+    """Run and collect a study; return the exit status (0 all finished, 1 otherwise). ``only``
+    (from :func:`select`) restricts which unfinished cells run; the exit status still counts all."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; valid choices: {', '.join(BACKENDS)}")
     study_dir = Path(root or default_root()) / study.name
     command = command or regenerate_command(study)
-    done, todo = plan(study, study_dir)
+    done, todo = plan(study, study_dir, only)
     if not collect_only:
         validate_envs(study, done + todo)
     failures, elsewhere = [], []
@@ -134,10 +153,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--slurm", action="append", metavar="KEY=VALUE",
                    help="submitit/Slurm parameter (timeout_min=600, partition=gpu, ...), repeatable")
     p.add_argument("--no-wait", action="store_true", help="slurm: submit and exit; rerun the command to collect")
-    flags = p.add_argument_group("flag form (instead of a study file)")
+    flags = p.add_argument_group("flag form (instead of a study file); with a file, --presets and --envs "
+                                 "pick which of its cells run now")
     flags.add_argument("--study", help="study name")
-    flags.add_argument("--presets", nargs="+")
-    flags.add_argument("--envs", nargs="+")
+    flags.add_argument("--presets", nargs="+", help="with a study file: run only these of its presets")
+    flags.add_argument("--envs", nargs="+", help="with a study file: run only these of its envs")
     flags.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     flags.add_argument("--scale", default="demo")
     return p
@@ -155,8 +175,8 @@ def study_from_args(args) -> Study:
     overrides = _pairs(args.set, "--set")
     slurm = {k: _toml_value(v) for k, v in _pairs(args.slurm, "--slurm").items()}
     if args.study_file:
-        if args.study or args.presets or args.envs:
-            raise ValueError("give a study file or --study/--presets/--envs, not both")
+        if args.study:
+            raise ValueError("give a study file or --study (the flag form), not both")
         return load_study(args.study_file).with_changes(steps=args.steps, overrides=overrides, slurm=slurm)
     if not (args.study and args.presets and args.envs):
         raise ValueError("give a study file (studies/NAME.toml) or all of --study, --presets and --envs")
@@ -171,21 +191,11 @@ def main(argv: list[str] | None = None) -> int:
         study = study_from_args(args)
         extras = ([f"--steps={args.steps}"] if args.steps is not None else []) + [f"--set={p}" for p in args.set or []]
         command = regenerate_command(study, extras)
+        only = select(study, args.presets, args.envs) if args.study_file else None
         return run_study(study, root=args.root, backend=args.backend, workers=args.jobs,
-                         collect_only=args.collect_only,
+                         collect_only=args.collect_only, only=only,
                          wait_for_jobs=not args.no_wait, command=command,
                          collection_command=f"{PREFIX} {shlex.join(argv)}")
     except (ValueError, ImportError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-
-
-def run_sweep(study: str, presets: list[str], envs: list[str], seeds: list[int], scale: str = "demo",
-              steps: int | None = None, overrides: dict | None = None, root: str | Path | None = None,
-              shard: tuple[int, int] = (0, 1), command: str | None = None) -> int:
-    """Transitional: the call of a ``cli.py`` that does not yet dispatch ``sweep`` to :func:`main`.
-    TODO(remove once roser_lib/cli.py with the dispatch is committed)."""
-    if tuple(shard) != (0, 1):
-        raise ValueError("--shard is gone: use --backend slurm (one job per cell) or -j N")
-    return run_study(Study(study, scale, tuple(presets), tuple(envs), tuple(seeds), steps, dict(overrides or {})),
-                     root=root)
