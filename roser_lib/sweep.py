@@ -30,7 +30,7 @@ PREFIX = "python -m roser_lib sweep"
 
 def validate_envs(study: Study, cells) -> None:
     """Make every env once (with the action repeat its cells use) so a bad name fails up front."""
-    for env in study.envs:
+    for env in dict.fromkeys(c.env for c in cells):
         cfg = next(c.configs[0] for c in cells if c.env == env)
         make_env(env, seed=0, action_repeat=cfg.run.action_repeat).close()
 
@@ -81,7 +81,7 @@ def run_study(study: Study, root: str | Path | None = None, backend: str = "loca
     command = command or regenerate_command(study)
     done, todo = plan(study, study_dir, only)
     if not collect_only:
-        validate_envs(study, done + todo)
+        validate_envs(study, todo)
     failures, elsewhere = [], []
     if not collect_only and todo:
         jobs = [CellJob(cell, str(study_dir), backend) for cell in todo]
