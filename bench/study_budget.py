@@ -1,0 +1,127 @@
+"""What a study costs before it runs: per variant, the CPU time of one cell (all its seeds in one
+process) at the study's scale, measured on a short piece of the real run, and the whole grid's.
+
+Protocol (issue 9, "measure one cell of each variant first"): for each preset of the study file,
+one vectorised run of the study's seeds at the study's scale and overrides on ``--env`` (default
+the study's first env), ``--warmup`` random steps then ``--steps`` learning steps, one thread, no
+evaluation; the learning phase's CPU seconds per agent step come from the run's own log
+(``cpu_seconds`` rows), as in ``bench/seeds.py``. A cell's estimate is that rate times the study's
+learning steps (``steps`` minus the preset's ``agent.warmup_steps``); warm-up and evaluation are
+left out (a few percent: evaluation is acting only). ``--measure-seeds N`` measures N seeds and
+scales by seeds/N, giving no credit for vectorisation (an upper bound: at this width the update is
+compute-bound, so the credit is small; ``bench/seeds.py`` measures it at demo width). ``--calibrate DIR`` divides a finished cell's
+recorded ``cpu_time_s`` (its seeds' manifests) by its estimate, so the table can say how far the
+short measurement is from a whole cell.
+
+    MUJOCO_GL=disable TQDM_DISABLE=1 .venv/bin/python bench/study_budget.py studies/cpu-dmc.toml
+    ... --presets sac roser --steps 300      # a part; the JSON keeps the other rows
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from bench_common import md_table, merge_rows
+
+HERE = Path(__file__).resolve().parent
+
+
+def measure(study, name: str, env: str, warmup: int, steps: int, seeds: list[int]) -> dict:
+    from roser_lib.config import with_overrides
+    from roser_lib.trainer import train
+    total = warmup + steps
+    cfg = with_overrides(study.config(name, env, study.seeds[0]), {
+        "agent.warmup_steps": warmup, "run.total_agent_steps": total, "run.log_every": math.gcd(warmup, total),
+        "run.eval_every": 10**9, "run.eval_episodes": 1, "run.checkpoint_every": 10**9, "run.cpu_threads": 1})
+    run = train(cfg, progress=False, seeds=seeds)[0]
+    cpu = run.metric("cpu_seconds").set_index("agent_step").value
+    per_step = float(cpu[total] - cpu[warmup]) / steps
+    # measured with fewer seeds than the study's: scaled linearly (no credit for vectorisation)
+    return {"preset": name, "env": env, "measured_seeds": len(seeds), "study_seeds": len(study.seeds),
+            "cpu_s_per_agent_step": per_step * len(study.seeds) / len(seeds)}
+
+
+def cell_cpu_time(study_dir: Path, exp_name: str, env: str) -> float | None:
+    """A finished cell's recorded CPU seconds (sum over its seeds' manifests), or None."""
+    from roser_lib.study import safe_name
+    cell = study_dir / "cells" / safe_name(exp_name) / safe_name(env)
+    mans = sorted(cell.glob("seed*/manifest.json"))
+    return sum(json.loads(m.read_text()).get("cpu_time_s") or 0.0 for m in mans) if mans else None
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("study_file")
+    p.add_argument("--env", default=None, help="default: the study's first env")
+    p.add_argument("--presets", nargs="+", default=None, help="default: the study's presets")
+    p.add_argument("--warmup", type=int, default=500)
+    p.add_argument("--steps", type=int, default=1000, help="timed learning steps")
+    p.add_argument("--measure-seeds", type=int, default=None,
+                   help="measure with the study's first N seeds and scale by seeds/N (no vectorisation credit: "
+                        "an upper bound); default all the study's seeds")
+    p.add_argument("--calibrate", type=Path, default=None, help="a study folder holding finished cells")
+    p.add_argument("--budget-cpu-hours", type=float, default=30.0)
+    p.add_argument("--json", type=Path, default=None, help="default bench/results/study_budget_<study>.json")
+    args = p.parse_args()
+
+    import torch
+    from roser_lib.config import canonical_preset
+    from roser_lib.provenance import atomic_write_text, manifest, write_json
+    from roser_lib.study import load_study
+    torch.set_num_threads(1)
+    study = load_study(args.study_file)
+    env = args.env or study.envs[0]
+    json_path = args.json or HERE / "results" / f"study_budget_{study.name}.json"
+    previous = json.loads(json_path.read_text()) if json_path.exists() else {}
+    command = shlex.join(["python", "bench/study_budget.py", *sys.argv[1:]])
+    presets = [n for n in (args.presets or study.presets) if n not in study.aliases()]
+    load_start, started = os.getloadavg(), time.perf_counter()
+    rows = []
+    for name in presets:
+        r = measure(study, name, env, args.warmup, args.steps, list(study.seeds[:args.measure_seeds]))
+        cfg = study.config(name, env, study.seeds[0])
+        learning = cfg.run.total_agent_steps - cfg.agent.warmup_steps
+        r["cell_cpu_hours"] = r["cpu_s_per_agent_step"] * learning / 3600
+        if args.calibrate:
+            actual = cell_cpu_time(args.calibrate, cfg.run.exp_name, env)
+            if actual:
+                r["measured_cell_cpu_hours"] = actual / 3600
+                r["measured_over_estimate"] = actual / 3600 / r["cell_cpu_hours"]
+        rows.append(r)
+        print(f"{name:14s} {r['cpu_s_per_agent_step'] * 1000:7.1f} CPU ms per agent step (all {len(study.seeds)} seeds), "
+              f"cell {r['cell_cpu_hours']:.2f} CPU-h", flush=True)
+    rows = merge_rows(rows, previous, "rows", key=lambda r: r["preset"])
+    per_cell = {r["preset"]: r["cell_cpu_hours"] for r in rows}
+    grid = sum(per_cell.get(canonical_preset(n), per_cell.get(n, 0.0)) for n in study.presets
+               if n not in study.aliases()) * len(study.envs)
+    missing = [n for n in study.presets if n not in study.aliases() and n not in per_cell]
+    result = manifest(command=command, settings={
+        "study": study.name, "scale": study.scale, "env": env, "warmup": args.warmup, "steps": args.steps,
+        "threads": 1, "budget_cpu_hours": args.budget_cpu_hours, "measure_seeds": args.measure_seeds},
+        load_average_start=load_start, load_average_end=os.getloadavg(),
+        bench_wall_s=time.perf_counter() - started, rows=rows, grid_cpu_hours=grid,
+        grid_cells=len(study.envs) * len(per_cell), presets_not_measured=missing,
+        fits_budget=grid <= args.budget_cpu_hours and not missing)
+    write_json(json_path, result)
+    table = md_table(rows, ["preset", "env", "measured_seeds", "study_seeds", "cpu_s_per_agent_step", "cell_cpu_hours",
+                            "measured_cell_cpu_hours", "measured_over_estimate", "git_commit"])
+    md = (f"# Study budget: {study.name} (bench/study_budget.py)\n\n`{command}`, scale {study.scale}, "
+          f"{args.warmup} warm-up + {args.steps} timed learning steps per variant on {env}, one thread, load "
+          f"average {load_start[0]:.1f} at the start.\n\n{table}\n\nGrid estimate: **{grid:.1f} CPU-hours** for "
+          f"{len(study.envs)} envs x {len(per_cell)} variants (evaluation and warm-up left out)"
+          + (f"; not measured: {', '.join(missing)}" if missing else "")
+          + f". Budget: {args.budget_cpu_hours:g} CPU-hours.\n")
+    atomic_write_text(json_path.with_suffix(".md"), md)
+    print(table)
+    print(f"grid estimate {grid:.1f} CPU-hours; wrote {json_path} and {json_path.with_suffix('.md')}")
+
+
+if __name__ == "__main__":
+    main()
