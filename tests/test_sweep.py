@@ -254,3 +254,41 @@ def test_a_cell_with_a_diverged_seed_fails_without_retraining_it(tmp_path):
     error = (cell.dir(tmp_path) / "error.txt").read_text()
     assert error.startswith("cell sac on gym:Pendulum-v1") and "failed.json" in error
     assert not (run / "log.csv").exists()  # nothing was retrained
+
+
+def test_a_study_file_runs_only_the_selected_cells_and_collects_the_whole_grid(tmp_path, capsys):
+    path = study_file(tmp_path, "pick", presets=("sac", "ddpg"), seeds=(0,), steps=110)
+    root = tmp_path / "root"
+    assert sweep_main([str(path), "--root", str(root), "--presets", "nope"]) == 2
+    assert "--presets ['nope'] not in study 'pick'; valid choices: sac, ddpg" in capsys.readouterr().err
+    assert sweep_main([str(path), "--root", str(root), "--presets", "ddpg"]) == 1  # sac still to run
+    man = json.loads((root / "pick" / "manifest.json").read_text())
+    assert {c["preset"]: c["status"] == "done" for c in man["cells"]} == {"sac": False, "ddpg": True}
+    assert not (root / "pick" / "cells" / "sac").exists()
+
+
+def test_publishing_copies_finished_cells_only_and_collects_them(finished, tmp_path):
+    import importlib.util
+    from roser_lib.study import cell_finished
+    from roser_lib.provenance import REPO_ROOT
+    spec = importlib.util.spec_from_file_location("publish_cells", REPO_ROOT / "scripts" / "publish_cells.py")
+    publish_cells = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(publish_cells)
+    path, study_dir = finished
+    work = tmp_path / "work"
+    shutil.copytree(study_dir, work / "tiny")
+    (work / "tiny" / "cells" / "sac" / "gym_Pendulum-v1" / "seed0" / "agent.pt").write_bytes(b"x")
+    copied, waiting = publish_cells.publish(str(path), work, tmp_path / "data")
+    assert copied == ["sac on gym:Pendulum-v1"] and waiting == []
+    dest = tmp_path / "data" / "tiny"
+    (cell,) = load_study(path).cells()
+    assert cell_finished(cell, dest)
+    assert sorted(p.name for p in (dest / "cells/sac/gym_Pendulum-v1/seed0").iterdir()) == \
+        ["config.json", "log.csv", "manifest.json"]  # no checkpoint, no agent.pt
+    pd.testing.assert_frame_equal(pd.read_csv(dest / "results.csv"), pd.read_csv(study_dir / "results.csv"))
+    assert publish_cells.publish(str(path), work, tmp_path / "data")[0] == []  # already there: nothing copied
+    # a cell that is not finished in the work root is left out
+    (work / "tiny" / "cells/sac/gym_Pendulum-v1/seed1/manifest.json").unlink()
+    shutil.rmtree(dest)
+    copied, waiting = publish_cells.publish(str(path), work, tmp_path / "data")
+    assert copied == [] and waiting == ["sac on gym:Pendulum-v1"] and not dest.exists()
