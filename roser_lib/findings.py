@@ -338,31 +338,63 @@ def write_figures(results: pd.DataFrame, design: dict, table: pd.DataFrame,
             figs[name] = plots.interval_plot(agg, panel="scope", xlabel=f"IQM of {what} / 1000",
                                              title=f"Score = {what} / 1000, IQM over seeds x tasks")
         figs["task_dots"] = plots.task_dots_plot(arrays, envs, ylabel="max evaluation return / 1000")
-        figs["profiles"] = plots.profile_plot(
-            stats.performance_profile(arrays, taus=np.linspace(0, 1, 51), reps=reps, seed=seed),
-            xlabel="max evaluation return / 1000 (τ)", title="Performance profiles, all tasks")
-        corners = ["sac", "sac+os", "sac+r", "sac+os+r"]
-        inter = table[(table["finding"] == 3) & (table["scope"] == "all")].iloc[0]
-        if set(corners) <= set(complete) and np.isfinite(inter["estimate"]):
-            cells = iqm_intervals({p: arrays[_display(p)] for p in corners}, reps, seed)
-            cells["OS"] = cells["method"].map(lambda m: "with OS" if "os" in m else "without OS")
-            cells["R"] = cells["method"].map(lambda m: "with R" if "+r" in m else "without R")
-            cells["label"] = cells["method"].map(_display)
-            figs["os_r_corners"] = plots.corner_matrix_plot(
-                cells, row="R", col="OS", interaction=inter.to_dict(),
-                title="The OS x R corners (IQM, all tasks)")
-    ok = table[np.isfinite(table["estimate"].astype(float))]
-    if len(ok):
-        figs["findings_matrix"] = plots.interaction_heatmap(
-            ok.assign(label=ok["finding"].map({f.id: f.label for f in FINDINGS}),
-                      bootstrap="runs", note=""), "label", "scope",
-            title="Each finding's contrast (IQM, max score)", label="contrast (score / 1000)")
+        figs["profiles"] = profiles_figure(arrays, reps, seed)
+        corners = corners_figure(arrays, table, reps, seed)
+        if corners is not None:
+            figs["os_r_corners"] = corners
+    matrix = findings_matrix_figure(table)
+    if matrix is not None:
+        figs["findings_matrix"] = matrix
     if len(per_task):
-        sm = per_task.assign(method=per_task["finding"].map({f.id: f.label for f in FINDINGS}),
-                             delta=per_task["estimate"], reference="the claim's baseline")
-        figs["sign_map"] = plots.sign_map_plot(sm, tasks=envs, label="contrast (score / 1000)",
-                                               title="Per-task sign of each finding's contrast")
+        figs["sign_map"] = sign_map_figure(per_task, envs)
     return plots.save_figures(figs, out)
+
+
+# The figures of the whole study, one function each, so that a chapter can show one of them
+# (roser_lib.study_evidence) with the same code that writes figures/*.png.
+def profiles_figure(arrays: dict, reps: int, seed: int = 0):
+    """Performance profiles of ``{display name: array (seeds, tasks)}`` (max score)."""
+    from roser_lib import plots
+    return plots.profile_plot(
+        stats.performance_profile(arrays, taus=np.linspace(0, 1, 51), reps=reps, seed=seed),
+        xlabel="max evaluation return / 1000 (τ)", title="Performance profiles, all tasks")
+
+
+def corners_figure(arrays: dict, table: pd.DataFrame, reps: int, seed: int = 0):
+    """The OS x R face of the lattice with finding 3's interaction; None while its corners
+    (display names in ``arrays``) or the interaction's estimate are missing."""
+    from roser_lib import plots
+    corners = ["sac", "sac+os", "sac+r", "sac+os+r"]
+    inter = table[(table["finding"] == 3) & (table["scope"] == "all")].iloc[0]
+    if not ({_display(p) for p in corners} <= set(arrays) and np.isfinite(inter["estimate"])):
+        return None
+    cells = iqm_intervals({p: arrays[_display(p)] for p in corners}, reps, seed)
+    cells["OS"] = cells["method"].map(lambda m: "with OS" if "os" in m else "without OS")
+    cells["R"] = cells["method"].map(lambda m: "with R" if "+r" in m else "without R")
+    cells["label"] = cells["method"].map(_display)
+    return plots.corner_matrix_plot(cells, row="R", col="OS", interaction=inter.to_dict(),
+                                    title="The OS x R corners (IQM, all tasks)")
+
+
+def findings_matrix_figure(table: pd.DataFrame):
+    """Every finding's contrast by scope (rows with an estimate); None when none has one."""
+    from roser_lib import plots
+    ok = table[np.isfinite(table["estimate"].astype(float))]
+    if not len(ok):
+        return None
+    return plots.interaction_heatmap(
+        ok.assign(label=ok["finding"].map({f.id: f.label for f in FINDINGS}),
+                  bootstrap="runs", note=""), "label", "scope",
+        title="Each finding's contrast (IQM, max score)", label="contrast (score / 1000)")
+
+
+def sign_map_figure(per_task: pd.DataFrame, envs):
+    """Per-task sign of each finding's contrast (rows of ``per_task_contrasts``, not empty)."""
+    from roser_lib import plots
+    sm = per_task.assign(method=per_task["finding"].map({f.id: f.label for f in FINDINGS}),
+                         delta=per_task["estimate"], reference="the claim's baseline")
+    return plots.sign_map_plot(sm, tasks=envs, label="contrast (score / 1000)",
+                               title="Per-task sign of each finding's contrast")
 
 
 def main(argv: list[str] | None = None) -> int:
