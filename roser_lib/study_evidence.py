@@ -1,0 +1,428 @@
+"""What a chapter shows of a study: its status, each finding's evidence, the study-wide figures.
+
+Why: the chapters read ``data/runs/<name>/`` while the study is still running, so every function
+here works on an empty, a partial and a complete study, and says in words which cells it still
+awaits instead of failing or showing a figure with holes. Statistics and figures come from
+``roser_lib.findings`` (the pre-registered rule, the report's own figure builders), ``stats`` and
+``plots``; nothing here computes an interval itself. A chapter calls, e.g.::
+
+    ev = study_evidence.finding_evidence(1)   # figures + verdict sentence beside the paper's number
+    ev.show(); ev.glue("f1")                  # display; glue its numbers as f1_<key> for the prose
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from roser_lib import findings, paper, plots, reference, stats
+
+SCORE_LABEL = "best evaluation return during training / 1000"
+RERUN = ("python -m roser_lib sweep studies/{name}.toml", "python -m roser_lib report {name}")
+
+
+@dataclass
+class Shown:
+    """Figures (closed, shown by :meth:`show`), a plain-words text and numbers for the prose."""
+
+    figures: dict
+    text: str
+    values: dict = field(default_factory=dict)
+    awaiting: list = field(default_factory=list)
+
+    def show(self) -> None:
+        from IPython.display import Markdown, display
+        for fig in self.figures.values():
+            display(fig)
+        display(Markdown(self.text))
+
+    def glue(self, prefix: str) -> None:
+        """``myst_nb.glue(f"{prefix}_{key}", value)`` for every value (and the text)."""
+        from myst_nb import glue
+        for key, value in {**self.values, "text": self.text}.items():
+            glue(f"{prefix}_{key}", value.item() if isinstance(value, np.generic) else value,
+                 display=False)
+
+
+# ------------------------------------------------------------------------------- the study data
+@dataclass(frozen=True, eq=False)  # hashed by identity: _load caches one per file state
+class StudyData:
+    design: dict  # findings.study_design of studies/<name>.toml
+    results: pd.DataFrame | None  # results.csv (finished cells only), None before the first
+    manifest: dict | None  # the study's manifest.json, None before the first collection
+    runs: pd.DataFrame  # findings.run_scores of the design's cells (may be empty)
+    reps: int
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return self.design["name"]
+
+
+def _stamp(path: Path) -> float:
+    return path.stat().st_mtime_ns if path.is_file() else -1
+
+
+def load(name: str = "cpu-dmc", root: str | Path | None = None, reps: int | None = None,
+         seed: int = 0) -> StudyData:
+    """The study's design, results and manifest (``root``: a project checkout, default this one)."""
+    root = Path(root) if root is not None else paper.repo_root()
+    study_dir = root / "data" / "runs" / name
+    files = (root / "studies" / f"{name}.toml", study_dir / "results.csv",
+             study_dir / "manifest.json")
+    return _load(str(root), name, stats.default_reps(reps), seed, tuple(map(_stamp, files)))
+
+
+@lru_cache(maxsize=8)  # keyed by the files' modification times: a new collection is read again
+def _load(root: str, name: str, reps: int, seed: int, _stamps: tuple) -> StudyData:
+    root = Path(root)
+    design = findings.study_design(root / "studies" / f"{name}.toml")
+    study_dir = root / "data" / "runs" / name
+    results = manifest = None
+    if (study_dir / "results.csv").is_file():
+        results = pd.read_csv(study_dir / "results.csv")
+        results = results[results["exp_name"].isin(design["presets"])
+                          & results["env_name"].isin(design["envs"])
+                          & results["seed"].isin(design["seeds"])]
+    if (study_dir / "manifest.json").is_file():
+        manifest = json.loads((study_dir / "manifest.json").read_text())
+    runs = pd.DataFrame(columns=["exp_name", "env_name", "seed", "max", "final"])
+    if results is not None and (results["metric"] == findings.METRIC).any():
+        runs = findings.run_scores(results)
+    else:
+        results = None
+    return StudyData(design, results, manifest, runs, reps, seed)
+
+
+def grid_status(name: str = "cpu-dmc", root=None) -> pd.DataFrame:
+    """One row per cell (preset x env): finished seeds (in ``results.csv``) and the manifest's
+    status (done / unfinished / failed; ``not started`` before it lists the cell)."""
+    d = load(name, root)
+    listed = {(c["preset"], c["env"]): c["status"] for c in (d.manifest or {}).get("cells", [])}
+    have = d.runs.groupby(["exp_name", "env_name"])["seed"].nunique().to_dict()
+    n = len(d.design["seeds"])
+    rows = [dict(preset=p, env=e, task=reference.task_name(e), category=d.design["categories"][e],
+                 seeds_finished=int(have.get((p, e), 0)), seeds=n,
+                 status=listed.get((p, e), "not started"))
+            for p in d.design["presets"] for e in d.design["envs"]]
+    out = pd.DataFrame(rows)
+    out["finished"] = out["seeds_finished"] == n
+    return out
+
+
+def study_status(name: str = "cpu-dmc", root=None) -> pd.DataFrame:
+    """The grid as a table: preset x task, ``finished seeds / seeds`` in each cell."""
+    g = grid_status(name, root)
+    cells = g.assign(seeds_text=g["seeds_finished"].astype(str) + "/" + g["seeds"].astype(str))
+    table = cells.pivot(index="preset", columns="task", values="seeds_text")
+    return table.loc[list(dict.fromkeys(g["preset"])), list(dict.fromkeys(g["task"]))]
+
+
+def status_values(name: str = "cpu-dmc", root=None) -> dict:
+    """Counts for the prose: cells and runs finished and in total, presets, tasks, seeds."""
+    g = grid_status(name, root)
+    return dict(cells_done=int(g["finished"].sum()), cells_total=len(g),
+                runs_done=int(g["seeds_finished"].sum()), runs_total=int(g["seeds"].sum()),
+                n_presets=g["preset"].nunique(), n_tasks=g["task"].nunique(),
+                n_seeds=int(g["seeds"].iloc[0]), failed=int((g["status"] == "failed").sum()))
+
+
+def status_sentence(name: str = "cpu-dmc", root=None) -> str:
+    """E.g. ``"3 of 36 cells finished (15 of 180 runs: 9 variants x 4 tasks x 5 seeds)"``."""
+    v = status_values(name, root)
+    text = (f"{v['cells_done']} of {v['cells_total']} cells finished ({v['runs_done']} of "
+            f"{v['runs_total']} runs: {v['n_presets']} variants x {v['n_tasks']} tasks x "
+            f"{v['n_seeds']} seeds)")
+    return text + (f"; {v['failed']} failed" if v["failed"] else "")
+
+
+def status_note(name: str = "cpu-dmc", root=None) -> str:
+    """The sentence a chapter puts beside the study's figures: partial or complete, and how much."""
+    v, s = status_values(name, root), status_sentence(name, root)
+    if v["cells_done"] == v["cells_total"]:
+        return f"The study is complete: {s}."
+    return (f"The study is partial: {s}. Its figures show finished cells only, and a finding's "
+            f"verdict waits until every cell of that finding is in.")
+
+
+def rerun_commands(name: str = "cpu-dmc") -> str:
+    return "\n".join(c.format(name=name) for c in RERUN)
+
+
+def _awaiting(g: pd.DataFrame) -> list[str]:
+    """The unfinished cells in words, one item per preset and finished-seed count:
+    ``"sac on walker-walk, cheetah-run (0/5 seeds)"``."""
+    todo = g[~g["finished"]]
+    return [f"{p} on {', '.join(d['task'])} ({k}/{d['seeds'].iloc[0]} seeds)"
+            for (p, k), d in todo.groupby(["preset", "seeds_finished"], sort=False)]
+
+
+def _awaits_figure(g: pd.DataFrame, title: str):
+    """The cells a figure needs, coloured by finished seeds: what a figure shows until its data are in."""
+    plots.set_style()
+    grid = g.pivot(index="preset", columns="task", values="seeds_finished")
+    grid = grid.loc[list(dict.fromkeys(g["preset"])), list(dict.fromkeys(g["task"]))]
+    n = int(g["seeds"].iloc[0])
+    fig, ax = plt.subplots(figsize=(1.7 * grid.shape[1] + 2.5, 0.45 * grid.shape[0] + 1.6))
+    ax.imshow(grid.to_numpy(float), cmap="Greens", vmin=0, vmax=n, aspect="auto")
+    for i in range(grid.shape[0]):
+        for j in range(grid.shape[1]):
+            ax.text(j, i, f"{grid.iloc[i, j]}/{n}", ha="center", va="center", fontsize="small")
+    ax.set_xticks(range(grid.shape[1]), grid.columns, fontsize="small")
+    ax.set_yticks(range(grid.shape[0]), grid.index, fontsize="small")
+    ax.grid(False)
+    ax.set_title(title)
+    fig.text(0.01, -0.03, "Each cell: finished seeds / seeds of one variant on one task (darker: "
+             "more finished). Results are drawn from finished cells only.", fontsize="small",
+             color="0.3", va="top")
+    fig.tight_layout()
+    plt.close(fig)
+    return fig
+
+
+# ------------------------------------------------------------------------------- the findings
+@lru_cache(maxsize=8)
+def _tables(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """``findings.compute_findings`` and ``per_task_contrasts`` of the study (empty: every row
+    inconclusive with its missing cells, as the rule says)."""
+    if data.results is not None:
+        return (findings.compute_findings(data.results, data.design, data.reps, data.seed),
+                findings.per_task_contrasts(data.results, data.design, data.reps, data.seed))
+    pn = findings.paper_numbers().set_index(["finding", "scope"])
+    rows = []
+    for f in findings.FINDINGS:
+        for scope in findings.SCOPES:
+            envs = [e for e in data.design["envs"]
+                    if scope == "all" or data.design["categories"][e] == scope]
+            lack = "; ".join(findings.missing_cells(data.runs, f.weights, envs, data.design["seeds"]))
+            rows.append(dict(finding=f.id, scope=scope, estimate=np.nan, ci_low=np.nan,
+                             ci_high=np.nan, verdict=f"inconclusive (cells missing: {lack})",
+                             primary=scope == f.primary_scope, claim=f.claim,
+                             direction=f.direction, reps=data.reps, **pn.loc[(f.id, scope)]))
+    return pd.DataFrame(rows), pd.DataFrame()
+
+
+def findings_table(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> pd.DataFrame:
+    return _tables(load(name, root, reps, seed))[0]
+
+
+def _finding(finding_id: int) -> findings.Finding:
+    by_id = {f.id: f for f in findings.FINDINGS}
+    if finding_id not in by_id:
+        raise ValueError(f"finding {finding_id!r} unknown; valid: {sorted(by_id)}")
+    return by_id[finding_id]
+
+
+def _paper_words(row) -> str:
+    if np.isfinite(row["paper"]):
+        rel = (f"; as a relative gain {row['paper_relative']:+.1%}"
+               if np.isfinite(row["paper_relative"]) else "")
+        return (f"The paper's number for the same contrast: {row['paper']:+.3f}{rel}. "
+                f"Source: {row['paper_source']}.")
+    if np.isfinite(row["paper_relative"]):
+        return (f"The paper gives only a relative gain for it: {row['paper_relative']:+.1%} "
+                f"({row['paper_source']}).")
+    return f"The paper gives no number for this contrast ({row['paper_source']})."
+
+
+def _verdict_words(row, f: findings.Finding) -> str:
+    side = "above" if f.direction > 0 else "below"
+    v = row["verdict"]
+    why = {"reproduced": f"the interval lies {side} 0, the paper's side",
+           "refuted": f"the interval excludes 0 on the side opposite to the paper's claim "
+                      f"(which expects {side} 0)",
+           "inconclusive": "the interval includes 0: this study cannot tell the sign"}[v]
+    text = (f"Finding {f.id} ({f.claim}), {row['scope']} tasks: {row['contrast']} = "
+            f"{row['estimate']:+.3f}, 95% CI [{row['ci_low']:+.3f}, {row['ci_high']:+.3f}] "
+            f"(IQM of the {SCORE_LABEL}, {int(row['n_runs'])} runs per variant, stratified "
+            f"bootstrap over seeds within tasks, {int(row['reps'])} resamples): **{v}**, {why}.")
+    if np.isfinite(row.get("relative", np.nan)):
+        text += (f" Relative gain {row['relative']:+.1%} [{row['relative_ci_low']:+.1%}, "
+                 f"{row['relative_ci_high']:+.1%}]")
+        if not pd.isna(row.get("paper_relative_in_ci")) and np.isfinite(row["paper_relative"]):
+            inside = "inside" if bool(row["paper_relative_in_ci"]) else "outside"
+            text += f"; the paper's {row['paper_relative']:+.1%} lies {inside} it"
+        text += "."
+    return text
+
+
+def _scores_figure(data: StudyData, presets, envs, complete: bool, f: findings.Finding):
+    """Per task with finished cells: every seed's score and the IQM's 95% CI over seeds; and,
+    once the finding is complete, the IQM over seeds x tasks of its primary scope."""
+    plots.set_style()
+    runs = data.runs[data.runs["exp_name"].isin(presets)]
+    panels = [(reference.task_name(e), runs[runs["env_name"] == e]) for e in envs
+              if (runs["env_name"] == e).any()]
+    if complete:
+        scope = [e for e in data.design["envs"] if f.primary_scope == "all"
+                 or data.design["categories"][e] == f.primary_scope]
+        panels.append((f"{f.primary_scope} tasks (IQM over seeds x tasks)",
+                       runs[runs["env_name"].isin(scope)]))
+    fig, axes = plt.subplots(1, len(panels), figsize=(2.6 * len(panels) + 1.2, 3.6),
+                             squeeze=False, sharey=True)
+    for ax, (title, d) in zip(axes[0], panels):
+        for i, p in enumerate(presets):
+            x = d[d["exp_name"] == p]
+            if x.empty:
+                ax.text(i, 0.5, "awaits", ha="center", va="center", rotation=90,
+                        fontsize="small", color="0.4", transform=ax.get_xaxis_transform())
+                continue
+            name, color = findings._display(p), plots.method_color(p)
+            arr = x.pivot(index="seed", columns="env_name", values="max").dropna().to_numpy(float)
+            if arr.shape[0] >= 2:  # a CI needs two runs per task
+                c = findings.iqm_intervals({name: arr}, data.reps, data.seed).iloc[0]
+                ax.bar(i, c["ci_high"] - c["ci_low"], bottom=c["ci_low"], width=0.5, color=color,
+                       alpha=0.3, gid=f"ci:{title}:{p}")
+                ax.plot([i - 0.25, i + 0.25], [c["estimate"]] * 2, color="k", lw=2)
+            ax.scatter(i + np.linspace(-0.15, 0.15, len(x)), x["max"], s=14, color=color,
+                       zorder=3, gid=f"dots:{title}:{p}")
+        ax.set_xlim(-0.5, len(presets) - 0.5)
+        ax.set_xticks(range(len(presets)), [findings._display(p) for p in presets],
+                      rotation=30, ha="right", fontsize="small")
+        ax.set_title(title, fontsize="small")
+    axes[0][0].set_ylabel(SCORE_LABEL)
+    fig.text(0.01, -0.03, f"Dots: one run (seed) each. Black tick: IQM; shaded bar: its 95% "
+             f"stratified-bootstrap CI over seeds ({data.reps} resamples). Only finished cells.",
+             fontsize="small", color="0.3", va="top")
+    fig.tight_layout()
+    plt.close(fig)
+    return fig
+
+
+def finding_evidence(finding_id: int, name: str = "cpu-dmc", root=None, reps=None,
+                     seed: int = 0) -> Shown:
+    """One finding on the study: curves with seed bands and score intervals with per-seed dots on
+    every task with finished cells, and the verdict sentence (or the cells it awaits) beside the
+    paper's number for the same contrast."""
+    f, data = _finding(finding_id), load(name, root, reps, seed)
+    table, _ = _tables(data)
+    row = table[(table["finding"] == f.id) & (table["scope"] == f.primary_scope)].iloc[0]
+    g = grid_status(name, root)
+    need = g[g["preset"].isin(f.weights) & (g["category"].eq(f.primary_scope)
+                                            | (f.primary_scope == "all"))]
+    presets, complete = list(f.weights), bool(need["finished"].all())
+    figures = {}
+    done_envs = list(dict.fromkeys(need.loc[need["finished"], "env"]))
+    if done_envs:
+        ev = data.results[(data.results["metric"] == findings.METRIC)
+                          & data.results["exp_name"].isin(presets)
+                          & data.results["env_name"].isin(done_envs)]
+        ev = ev.assign(exp_name=ev["exp_name"].map(findings._display))
+        figures["curves"] = plots.learning_curves(
+            ev, metric=findings.METRIC, step="env_step", reps=data.reps, seed=data.seed,
+            envs=done_envs, ylabel="evaluation return (mean of 10 episodes)")
+        plt.close(figures["curves"])
+        figures["scores"] = _scores_figure(data, presets, done_envs, complete, f)
+    if not complete:
+        figures["awaits"] = _awaits_figure(need, f"Finding {f.id}: the cells it needs")
+    awaiting = _awaiting(need)
+    if complete:
+        text = _verdict_words(row, f)
+        verdict = row["verdict"]
+    else:
+        text = (f"Finding {f.id} ({f.claim}, {f.primary_scope} tasks) awaits "
+                f"{int((~need['finished']).sum())} of its {len(need)} cells: "
+                + "; ".join(awaiting) + ". Its verdict is withheld until they are in (the "
+                "pre-registered rule is stated for the full grid).")
+        verdict = "awaiting cells"
+    text += " " + _paper_words(row)
+    values = dict(verdict=verdict, cells_in=int(need["finished"].sum()), cells_needed=len(need),
+                  estimate=float(row["estimate"]), ci_low=float(row["ci_low"]),
+                  ci_high=float(row["ci_high"]), paper=float(row["paper"]), claim=f.claim,
+                  scope=f.primary_scope)
+    return Shown(figures, text, values, awaiting)
+
+
+# ------------------------------------------------------------------- the study-wide figures
+def _complete_arrays(data: StudyData, g: pd.DataFrame) -> dict:
+    """``{display name: (seeds, tasks) max scores}`` of the presets with every cell finished."""
+    ok = [p for p in data.design["presets"] if g[g["preset"] == p]["finished"].all()]
+    arrays = findings.score_arrays(data.runs, ok, data.design["envs"], data.design["seeds"])
+    return {findings._display(p): a for p, a in arrays.items()}
+
+
+def _partial_text(what: str, g: pd.DataFrame) -> str:
+    aw = _awaiting(g)
+    return (f"{what} awaits {int((~g['finished']).sum())} of {len(g)} cells"
+            + (": " + "; ".join(aw) if len(aw) <= 9 else "; the study's status table lists them")
+            + ".")
+
+
+def performance_profiles(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> Shown:
+    """Performance profiles (runs, max score) of every variant whose cells are all finished."""
+    data, g = load(name, root, reps, seed), grid_status(name, root)
+    arrays = _complete_arrays(data, g)
+    text = ("" if g["finished"].all() else _partial_text("The profile of every variant", g) + " ")
+    if not arrays:
+        return Shown({"awaits": _awaits_figure(g, "Performance profiles: the cells they need")},
+                     text + "No variant has all its cells yet, so no profile is drawn.",
+                     awaiting=_awaiting(g))
+    fig = findings.profiles_figure(arrays, data.reps, data.seed)
+    plt.close(fig)
+    return Shown({"profiles": fig}, text + f"Profiles drawn for {', '.join(arrays)}.",
+                 dict(n_variants=len(arrays)), _awaiting(g))
+
+
+def interaction_matrix(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> Shown:
+    """The OS x R corners with their interaction (finding 3) and every finding's contrast by
+    scope (the findings matrix), each once its cells are in."""
+    data, g = load(name, root, reps, seed), grid_status(name, root)
+    table, _ = _tables(data)
+    figs, parts = {}, []
+    corners = findings.corners_figure(_complete_arrays(data, g), table, data.reps, data.seed)
+    face = g[g["preset"].isin(["sac", "sac+os", "sac+r", "sac+os+r"])]
+    if corners is not None:
+        figs["os_r_corners"] = corners
+    else:
+        figs["os_r_awaits"] = _awaits_figure(face, "The OS x R corners: the cells they need")
+        parts.append(_partial_text("The OS x R face", face))
+    matrix = findings.findings_matrix_figure(table)
+    n = int(np.isfinite(table["estimate"].astype(float)).sum())
+    if matrix is not None:
+        figs["findings_matrix"] = matrix
+    parts.append(f"{n} of {len(table)} finding x scope rows have all their cells and an estimate"
+                 + ("." if n else "; the findings matrix is drawn once one has."))
+    for fig in figs.values():
+        plt.close(fig)
+    return Shown(figs, " ".join(parts), dict(rows_estimated=n, rows_total=len(table)),
+                 _awaiting(face))
+
+
+def sign_map(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> Shown:
+    """Per-task sign of each finding's contrast (findings whose cells are all finished)."""
+    data, g = load(name, root, reps, seed), grid_status(name, root)
+    _, per_task = _tables(data)
+    shown = sorted(set(per_task["finding"])) if len(per_task) else []
+    waiting = [f.id for f in findings.FINDINGS if f.id not in shown]
+    text = (f"Per-task signs for findings {shown}." if shown else "No finding has all its cells "
+            "yet, so no per-task sign is drawn.")
+    if waiting:
+        text += f" Findings {waiting} await cells ({status_sentence(name, root)})."
+    if not shown:
+        return Shown({"awaits": _awaits_figure(g, "Per-task sign map: the cells it needs")}, text,
+                     dict(n_findings=0), _awaiting(g))
+    fig = findings.sign_map_figure(per_task, data.design["envs"])
+    plt.close(fig)
+    return Shown({"sign_map": fig}, text, dict(n_findings=len(shown)), _awaiting(g))
+
+
+def agreement_table(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> pd.DataFrame:
+    """Each finding's primary row: our estimate and verdict beside the paper's number, and
+    whether the two agree (``awaits cells`` until the finding's cells are in)."""
+    table = findings_table(name, root, reps, seed)
+    out = table[table["primary"]].copy()
+
+    def words(r):
+        if not np.isfinite(r["estimate"]):
+            return "awaits cells"
+        return {"reproduced": "agrees", "refuted": "disagrees"}.get(r["verdict"], "cannot tell")
+
+    out["our runs"] = out.apply(words, axis=1)
+    out["verdict"] = out["verdict"].where(out["our runs"] != "awaits cells", "awaits cells")
+    return out[["finding", "claim", "scope", "estimate", "ci_low", "ci_high", "verdict", "paper",
+                "our runs"]].reset_index(drop=True)

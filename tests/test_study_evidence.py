@@ -1,0 +1,107 @@
+"""What a chapter shows of a study (roser_lib.study_evidence): a synthetic study folder in
+tmp_path, empty, partial and complete, with the known effects of tests/test_findings.py."""
+import json
+
+import numpy as np
+import pytest
+
+from roser_lib import study_evidence as se
+from test_findings import ENVS, PRESETS, SEEDS, synthetic
+
+REPS = 200
+NAME = "synthetic"
+
+
+def make_study(root, results=None, manifest=None):
+    """``root/studies/NAME.toml`` and, when given, ``root/data/runs/NAME/results.csv`` and
+    ``manifest.json``: the layout of a project checkout."""
+    (root / "studies").mkdir(parents=True, exist_ok=True)
+    (root / "studies" / f"{NAME}.toml").write_text(
+        f'name = "{NAME}"\npresets = {PRESETS}\nenvs = {ENVS}\nseeds = {SEEDS}\n'.replace("'", '"'))
+    study_dir = root / "data" / "runs" / NAME
+    study_dir.mkdir(parents=True, exist_ok=True)
+    if results is not None:
+        results.to_csv(study_dir / "results.csv", index=False)
+    if manifest is not None:
+        (study_dir / "manifest.json").write_text(json.dumps(manifest))
+    return root
+
+
+def panel_titles(fig):
+    return [ax.get_title() for ax in fig.axes if ax.get_title()]
+
+
+def test_empty_study_awaits_every_cell(tmp_path):
+    root = make_study(tmp_path)
+    status = se.study_status(NAME, root)
+    assert status.shape == (len(PRESETS), len(ENVS))
+    assert (status == f"0/{len(SEEDS)}").all().all()
+    v = se.status_values(NAME, root)
+    assert v["cells_done"] == 0 and v["cells_total"] == len(PRESETS) * len(ENVS)
+    assert se.status_sentence(NAME, root).startswith(f"0 of {len(PRESETS) * len(ENVS)} cells finished")
+    ev = se.finding_evidence(1, NAME, root, reps=REPS)
+    assert list(ev.figures) == ["awaits"]
+    assert "awaits 4 of its 4 cells" in ev.text and ev.values["verdict"] == "awaiting cells"
+    for p in ("sac", "sac+os"):
+        assert f"{p} on walker-walk, reacher-hard (0/{len(SEEDS)} seeds)" in ev.text
+    assert "sac+r on" not in ev.text  # only the finding's own cells
+    assert "The paper's number for the same contrast: +" in ev.text  # OS helps in the paper
+    f2 = se.finding_evidence(2, NAME, root, reps=REPS)  # primary scope locomotion: 2 cells
+    assert "awaits 2 of its 2 cells" in f2.text and "reacher-hard" not in f2.text
+    for shown, key in ((se.performance_profiles(NAME, root, REPS), "awaits"),
+                       (se.sign_map(NAME, root, REPS), "awaits"),
+                       (se.interaction_matrix(NAME, root, REPS), "os_r_awaits")):
+        assert list(shown.figures) == [key] and "await" in shown.text
+    assert set(se.agreement_table(NAME, root, REPS)["our runs"]) == {"awaits cells"}
+
+
+def test_partial_study_plots_only_finished_cells(tmp_path):
+    res = synthetic({"sac+os": 300})
+    # sac+os on reacher-hard not started; sac on reacher-hard lacks a seed (never collected so
+    # by the sweep, but a hand-made results.csv might: it must not count as finished)
+    res = res[~((res.exp_name == "sac+os") & (res.env_name == "dmc:reacher-hard"))]
+    res = res[~((res.exp_name == "sac") & (res.env_name == "dmc:reacher-hard") & (res.seed == 3))]
+    cells = [dict(preset=p, env=e, status="done") for p in PRESETS for e in ENVS]
+    cells[-1]["status"] = "failed"
+    root = make_study(tmp_path, res, dict(cells=cells))
+    status = se.study_status(NAME, root)
+    assert status.loc["sac+os", "reacher-hard"] == f"0/{len(SEEDS)}"
+    assert status.loc["sac", "reacher-hard"] == f"{len(SEEDS) - 1}/{len(SEEDS)}"
+    assert status.loc["sac", "walker-walk"] == f"{len(SEEDS)}/{len(SEEDS)}"
+    assert "1 failed" in se.status_sentence(NAME, root)
+    ev = se.finding_evidence(1, NAME, root, reps=REPS)
+    assert set(ev.figures) == {"curves", "scores", "awaits"}
+    assert panel_titles(ev.figures["curves"]) == ["dmc:walker-walk"]
+    assert panel_titles(ev.figures["scores"]) == ["walker-walk"]  # no all-tasks panel yet
+    assert "awaits 2 of its 4 cells" in ev.text and "reproduced" not in ev.text
+    assert f"sac on reacher-hard ({len(SEEDS) - 1}/{len(SEEDS)} seeds)" in ev.text
+    assert f"sac+os on reacher-hard (0/{len(SEEDS)} seeds)" in ev.text and "walker-walk (" not in ev.text
+    assert ev.values["cells_in"] == 2 and np.isnan(ev.values["estimate"])
+    # finding 2 (locomotion) has all its cells: its verdict is computed on the partial study
+    f2 = se.finding_evidence(2, NAME, root, reps=REPS)
+    assert "awaits" not in f2.text and f2.values["verdict"] in ("inconclusive", "reproduced", "refuted")
+
+
+def test_complete_study_states_the_verdict_with_the_estimate(tmp_path):
+    root = make_study(tmp_path, synthetic({"sac+os": 300, "sac+os+r": 600}))
+    ev = se.finding_evidence(1, NAME, root, reps=REPS)
+    assert set(ev.figures) == {"curves", "scores"}
+    assert panel_titles(ev.figures["scores"])[-1].startswith("all tasks")
+    assert ev.values["verdict"] == "reproduced"
+    assert ev.values["estimate"] == pytest.approx(0.3, abs=0.03)
+    assert f"= {ev.values['estimate']:+.3f}, 95% CI [" in ev.text and "**reproduced**" in ev.text
+    assert "The paper's number for the same contrast" in ev.text and "awaits" not in ev.text
+    f4 = se.finding_evidence(4, NAME, root, reps=REPS)  # sac+os+rstar (0) far below sac+os+r
+    assert f4.values["verdict"] == "refuted" and "**refuted**" in f4.text
+    f6 = se.finding_evidence(6, NAME, root, reps=REPS)  # no effect
+    assert f6.values["verdict"] == "inconclusive" and "includes 0" in f6.text
+    assert list(se.performance_profiles(NAME, root, REPS).figures) == ["profiles"]
+    assert list(se.sign_map(NAME, root, REPS).figures) == ["sign_map"]
+    assert set(se.interaction_matrix(NAME, root, REPS).figures) == {"os_r_corners", "findings_matrix"}
+    agree = se.agreement_table(NAME, root, REPS).set_index("finding")["our runs"]
+    assert agree[1] == "agrees" and agree[4] == "disagrees" and agree[6] == "cannot tell"
+
+
+def test_unknown_finding_is_named():
+    with pytest.raises(ValueError, match=r"finding 9 unknown; valid: \[1, 2, 3, 4, 5, 6, 7\]"):
+        se.finding_evidence(9)
