@@ -84,7 +84,9 @@ FORCE:
 book: venv
 	$(call say,"clean book build: clearing _build/html + its doctrees + the execution cache")
 	rm -rf _build/html _build/.doctrees _build/.jupyter_cache _build/jupyter_execute
-	$(call say,"executing every chapter (ROSER_MODE=$(BOOK_MODE)) and building the HTML")
+	$(call say,"executing every chapter (ROSER_MODE=$(BOOK_MODE)) in parallel (a process per core) into the execution cache")
+	ROSER_MODE=$(BOOK_MODE) $(PY) scripts/execute_chapters.py --cache _build/.jupyter_cache
+	$(call say,"building the HTML (pages come from the cache; a page it misses is executed here)")
 	ROSER_MODE=$(BOOK_MODE) $(JB) build $(JB_FLAGS) .
 	$(call say,"book: $(CURDIR)/_build/html/index.html (execution reports: _build/html/reports/)")
 
@@ -102,6 +104,7 @@ student: venv
 	rm -rf _build/student
 	mkdir -p _build
 	$(PY) scripts/student_toc.py _toc.yml $(STUDENT_TOC)
+	ROSER_MODE=$(BOOK_MODE) $(PY) scripts/execute_chapters.py --toc $(STUDENT_TOC) --cache _build/student/_build/.jupyter_cache
 	ROSER_MODE=$(BOOK_MODE) $(JB) build $(JB_FLAGS) --config _config_student.yml --toc $(STUDENT_TOC) --path-output _build/student .
 	$(call say,"student edition: $(CURDIR)/_build/student/_build/html/index.html")
 
@@ -133,6 +136,7 @@ test-nbval: venv
 test-book: venv
 	$(call say,"clean smoke-mode book build (ROSER_MODE=smoke): _build/smoke/_build/html")
 	rm -rf _build/smoke
+	ROSER_MODE=smoke $(PY) scripts/execute_chapters.py --cache _build/smoke/_build/.jupyter_cache
 	ROSER_MODE=smoke $(JB) build $(JB_FLAGS) --path-output _build/smoke .
 
 # Tests of a built tree: the smoke book loads nothing from the network (run after test-book).

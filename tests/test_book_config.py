@@ -294,3 +294,39 @@ def test_ci_entry_point_runs_make_test():
     assert os.access(run, os.X_OK), ".ci/run must be executable"
     text = run.read_text(encoding="utf-8")
     assert "set -euo pipefail" in text and "make test" in text
+
+
+def _execute_chapters():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("execute_chapters", ROOT / "scripts" / "execute_chapters.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_parallel_execution_finds_every_executable_page_of_the_toc_and_only_those():
+    module = _execute_chapters()
+    pages = module.toc_files(ROOT / "_toc.yml")
+    assert pages[0] == ROOT / "book" / "intro.md" and len(pages) == len(set(pages))
+    executable = module.notebooks(pages)
+    chapters = sorted((ROOT / "notebooks").glob("*.md"))
+    assert set(chapters) <= set(executable)  # every chapter is executed ahead of the build
+    assert ROOT / "book" / "references.md" not in executable  # a plain Markdown page is not a notebook
+
+
+def test_parallel_execution_keys_match_the_builds_reader(tmp_path):
+    """The cache is only useful if the build's reader (myst-nb with the book's MyST config) and the
+    pre-execution's (the myst_nb_md plugin) give the same cache key for a chapter."""
+    from jupyter_cache import get_cache
+    from myst_nb.core.read import myst_nb_reader_plugin, read_myst_markdown_notebook
+    from myst_parser.config.main import MdParserConfig
+    config = yaml.safe_load((ROOT / "_config.yml").read_text())
+    extensions = set(config.get("parse", {}).get("myst_enable_extensions", []))
+    cache = get_cache(str(tmp_path / "cache"))
+    for chapter in ("notebooks/04_replay.md", "notebooks/A3_explorers.md"):
+        path = ROOT / chapter
+        ours = myst_nb_reader_plugin(str(path))
+        builds = read_myst_markdown_notebook(path.read_text(), config=MdParserConfig(enable_extensions=extensions),
+                                             add_source_map=True, path=str(path))
+        assert cache.create_hashed_notebook(ours)[1] == cache.create_hashed_notebook(builds)[1], chapter
+        assert sum(c.cell_type == "code" for c in ours.cells) > 3
