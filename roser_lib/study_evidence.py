@@ -248,6 +248,10 @@ def _verdict_words(row, f: findings.Finding) -> str:
             inside = "inside" if bool(row["paper_relative_in_ci"]) else "outside"
             text += f"; the paper's {row['paper_relative']:+.1%} lies {inside} it"
         text += "."
+    if np.isfinite(row.get("final_estimate", np.nan)):  # the README's sensitivity column
+        text += (f" With the last evaluation instead of the best: {row['final_estimate']:+.3f} "
+                 f"[{row['final_ci_low']:+.3f}, {row['final_ci_high']:+.3f}], "
+                 f"{row['final_verdict']}.")
     return text
 
 

@@ -91,6 +91,10 @@ def test_complete_study_states_the_verdict_with_the_estimate(tmp_path):
     assert ev.values["estimate"] == pytest.approx(0.3, abs=0.03)
     assert f"= {ev.values['estimate']:+.3f}, 95% CI [" in ev.text and "**reproduced**" in ev.text
     assert "The paper's number for the same contrast" in ev.text and "awaits" not in ev.text
+    table = se.findings_table(NAME, root, REPS)
+    final = table[(table.finding == 1) & (table.scope == "all")].iloc[0]
+    assert final.final_estimate == pytest.approx(0.3, abs=0.03)  # no collapse: last = best
+    assert f"instead of the best: {final.final_estimate:+.3f}" in ev.text
     f4 = se.finding_evidence(4, NAME, root, reps=REPS)  # sac+os+rstar (0) far below sac+os+r
     assert f4.values["verdict"] == "refuted" and "**refuted**" in f4.text
     f6 = se.finding_evidence(6, NAME, root, reps=REPS)  # no effect
