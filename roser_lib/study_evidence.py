@@ -255,11 +255,17 @@ def _verdict_words(row, f: findings.Finding) -> str:
     return text
 
 
-def _scores_figure(data: StudyData, presets, envs, complete: bool, f: findings.Finding):
+def _finished_only(df: pd.DataFrame, need: pd.DataFrame) -> pd.DataFrame:
+    """Rows of ``df`` (exp_name, env_name) whose cell is finished: no half-collected cell."""
+    pairs = set(zip(need.loc[need["finished"], "preset"], need.loc[need["finished"], "env"]))
+    return df[[k in pairs for k in zip(df["exp_name"], df["env_name"])]]
+
+
+def _scores_figure(data: StudyData, runs: pd.DataFrame, presets, envs, complete: bool,
+                   f: findings.Finding):
     """Per task with finished cells: every seed's score and the IQM's 95% CI over seeds; and,
     once the finding is complete, the IQM over seeds x tasks of its primary scope."""
     plots.set_style()
-    runs = data.runs[data.runs["exp_name"].isin(presets)]
     panels = [(reference.task_name(e), runs[runs["env_name"] == e]) for e in envs
               if (runs["env_name"] == e).any()]
     if complete:
@@ -313,15 +319,14 @@ def finding_evidence(finding_id: int, name: str = "cpu-dmc", root=None, reps=Non
     figures = {}
     done_envs = list(dict.fromkeys(need.loc[need["finished"], "env"]))
     if done_envs:
-        ev = data.results[(data.results["metric"] == findings.METRIC)
-                          & data.results["exp_name"].isin(presets)
-                          & data.results["env_name"].isin(done_envs)]
+        ev = _finished_only(data.results[data.results["metric"] == findings.METRIC], need)
         ev = ev.assign(exp_name=ev["exp_name"].map(findings._display))
         figures["curves"] = plots.learning_curves(
             ev, metric=findings.METRIC, step="env_step", reps=data.reps, seed=data.seed,
-            envs=done_envs, ylabel="evaluation return (mean of 10 episodes)")
+            envs=done_envs, ylabel="evaluation return (mean over its episodes)")
         plt.close(figures["curves"])
-        figures["scores"] = _scores_figure(data, presets, done_envs, complete, f)
+        figures["scores"] = _scores_figure(data, _finished_only(data.runs, need), presets,
+                                           done_envs, complete, f)
     if not complete:
         figures["awaits"] = _awaits_figure(need, f"Finding {f.id}: the cells it needs")
     awaiting = _awaiting(need)

@@ -61,6 +61,8 @@ def test_partial_study_plots_only_finished_cells(tmp_path):
     # by the sweep, but a hand-made results.csv might: it must not count as finished)
     res = res[~((res.exp_name == "sac+os") & (res.env_name == "dmc:reacher-hard"))]
     res = res[~((res.exp_name == "sac") & (res.env_name == "dmc:reacher-hard") & (res.seed == 3))]
+    # and sac+os+r on reacher-hard lacks a seed beside a finished sac+os+rstar (finding 4)
+    res = res[~((res.exp_name == "sac+os+r") & (res.env_name == "dmc:reacher-hard") & (res.seed == 0))]
     cells = [dict(preset=p, env=e, status="done") for p in PRESETS for e in ENVS]
     cells[-1]["status"] = "failed"
     root = make_study(tmp_path, res, dict(cells=cells))
@@ -77,6 +79,12 @@ def test_partial_study_plots_only_finished_cells(tmp_path):
     assert f"sac on reacher-hard ({len(SEEDS) - 1}/{len(SEEDS)} seeds)" in ev.text
     assert f"sac+os on reacher-hard (0/{len(SEEDS)} seeds)" in ev.text and "walker-walk (" not in ev.text
     assert ev.values["cells_in"] == 2 and np.isnan(ev.values["estimate"])
+    f4 = se.finding_evidence(4, NAME, root, reps=REPS)  # a half-collected cell is not plotted
+    assert panel_titles(f4.figures["curves"]) == ["dmc:walker-walk", "dmc:reacher-hard"]
+    reacher = [c for c in f4.figures["curves"].axes[1].get_lines()]
+    assert [line.get_label() for line in reacher] == ["SAC+OS+R★ (95% bootstrap CI over 4 seeds)"]
+    scores = f4.figures["scores"].axes[1]
+    assert [c.get_gid() for c in scores.collections if c.get_gid()] == ["dots:reacher-hard:sac+os+rstar"]
     # finding 2 (locomotion) has all its cells: its verdict is computed on the partial study
     f2 = se.finding_evidence(2, NAME, root, reps=REPS)
     assert "awaits" not in f2.text and f2.values["verdict"] in ("inconclusive", "reproduced", "refuted")
