@@ -41,8 +41,8 @@ def merge_rows(rows: list[dict], previous: dict, table: str, key) -> list[dict]:
     """Stamp ``rows`` with the current commit and date, then add the rows of ``previous[table]``
     whose ``key`` was not measured now, each keeping the commit and date it was measured at: a
     partial rerun (``--scales demo``, ``--chapters 01_sac``) refreshes only its part of a table."""
-    from roser_lib.provenance import git_commit
-    now, today = git_commit(), time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    from roser_lib.provenance import loaded_commit
+    now, today = loaded_commit(), time.strftime("%Y-%m-%dT%H:%M:%S%z")
     for r in rows:
         r["git_commit"], r["created"] = now, today
     done = {key(r) for r in rows}

@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from bench_common import md_table
-from roser_lib.provenance import REPO_ROOT, atomic_write_text, git_commit, manifest, write_json
+from roser_lib.provenance import REPO_ROOT, atomic_write_text, loaded_commit, manifest, write_json
 
 HERE = Path(__file__).resolve().parent
 JSON_PATH = HERE / "results" / "exercises.json"
@@ -51,7 +51,7 @@ def measure(assignment, mode: str) -> dict:
     check = assignment.check(**produced)
     row = {"cpu_minutes": cpu / 60, "wall_minutes": wall / 60, "load_start": load0, "load_end": os.getloadavg()[0],
            "check_passed": check.passed, "check_message": check.message, "extrapolated": False,
-           "git_commit": git_commit(), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+           "git_commit": loaded_commit(), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     if hasattr(assignment.run, "work"):
         row.update(work=assignment.run.work(mode), work_unit=assignment.run.work_unit)
     return row

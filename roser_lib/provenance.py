@@ -74,6 +74,18 @@ def git_commit() -> str:
         return "unknown"
 
 
+# The code this process runs is what it imported, so a result names the commit of that moment: a
+# long run's HEAD moves under it whenever someone commits while it trains (a 2-hour study cell
+# once stamped a helper's later commit, -dirty, on a run that started on a clean one).
+LOADED_COMMIT = git_commit()
+
+
+def loaded_commit() -> str:
+    """The commit (``-dirty`` included) of the working tree when ``roser_lib`` was imported: the
+    code this process runs. Results record this, not :func:`git_commit` at write time."""
+    return LOADED_COMMIT
+
+
 def package_versions() -> dict[str, str]:
     out = {"python": platform.python_version()}
     for name in PACKAGES:
@@ -100,7 +112,7 @@ def hardware() -> dict[str, Any]:
 def manifest(command: str | None = None, **extra: Any) -> dict[str, Any]:
     return {
         "command": command if command is not None else " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
-        "git_commit": git_commit(),
+        "git_commit": loaded_commit(),
         "versions": package_versions(),
         "hardware": hardware(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

@@ -190,3 +190,11 @@ def test_an_installed_copy_is_not_taken_for_the_project(tmp_path, monkeypatch):
     assert provenance.git_commit().startswith(("installed-", "unknown"))
     monkeypatch.chdir(site / "roser_lib")
     assert provenance.default_runs_root() == site / "roser_lib" / "runs"
+
+
+def test_results_name_the_commit_of_the_imported_code_not_of_head_at_write_time(monkeypatch):
+    """A run that trains while someone commits must keep the commit it started from."""
+    loaded = provenance.loaded_commit()
+    assert loaded == provenance.LOADED_COMMIT and loaded  # taken once, when roser_lib was imported
+    monkeypatch.setattr(provenance, "git_commit", lambda: "f" * 40 + "-dirty")  # HEAD moved meanwhile
+    assert provenance.manifest(command="x")["git_commit"] == loaded
