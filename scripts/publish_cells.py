@@ -42,7 +42,7 @@ def publish(study_file: str, work: Path, dest_root: Path) -> tuple[list[str], li
         if not cell_finished(cell, dest):
             raise RuntimeError(f"{cell.label}: copied, but {cell.dir(dest)} does not read back as finished")
         copied.append(cell.label)
-    if copied or (dest / "manifest.json").exists():
+    if dest.exists():  # also after a hand correction of a published cell: the collection is rewritten
         collect(study, dest, command=regenerate_command(study),
                 collection_command=f"python scripts/publish_cells.py {study_file} --work {work}")
     return copied, waiting
