@@ -270,11 +270,24 @@ def rsnorm_explorer():
 
 
 # ------------------------------------------------------------------------- interactions
-def interaction_sources() -> list[str]:
-    """``"paper"`` plus every study under ``data/runs/`` that has a ``results.csv``."""
+def _study_singles(methods) -> list[str]:
+    """The single components a set of method names covers (``SAC+OS`` -> ``OS``), if SAC is there."""
+    lat = synergy.lattice(dict.fromkeys(plots.PRESET_NAMES.get(m, m) for m in methods))
+    return sorted(c for corner in lat if len(corner) == 1 for c in corner) if frozenset() in lat else []
+
+
+def _study_paths() -> dict[str, Path]:
     runs = paper.repo_root() / "data" / "runs"
-    studies = sorted(p.parent.name for p in runs.glob("*/results.csv")) if runs.is_dir() else []
-    return ["paper", *studies]
+    return {p.parent.name: p for p in sorted(runs.glob("*/results.csv"))} if runs.is_dir() else {}
+
+
+def interaction_sources() -> list[str]:
+    """``"paper"`` plus every study under ``data/runs/`` whose ``results.csv`` has SAC and at least
+    two single-component methods, the least an interaction table needs; a study still running its
+    grid joins the list when its cells land."""
+    ready = [name for name, path in _study_paths().items()
+             if len(_study_singles(pd.read_csv(path, usecols=["exp_name"])["exp_name"].unique())) >= 2]
+    return ["paper", *ready]
 
 
 def _scores(source: str) -> tuple[dict, list[str], str]:
@@ -282,11 +295,15 @@ def _scores(source: str) -> tuple[dict, list[str], str]:
     if source == "paper":
         scores, tasks = paper.paper_scores(normalised=True)
         return scores, tasks, "normalised score (paper table, mean of 8 seeds)"
-    if source not in interaction_sources():
+    paths = _study_paths()
+    if source not in paths:
         raise ValueError(f"unknown source {source!r}; valid: {interaction_sources()}")
+    if source not in interaction_sources():
+        methods = sorted(pd.read_csv(paths[source], usecols=["exp_name"])["exp_name"].unique())
+        raise ValueError(f"study {source!r} has methods {methods}: an interaction table needs SAC and >= 2 "
+                         f"single-component methods (SAC+OS, SAC+R, SAC+ER); ready sources: {interaction_sources()}")
     from . import stats
-    path = Path(paper.repo_root(), "data", "runs", source, "results.csv")
-    results = pd.read_csv(path)
+    results = pd.read_csv(paths[source])
     envs = list(dict.fromkeys(results["env_name"]))
     raw, envs = stats.score_matrix(results, stats.normaliser_table({e: 1.0 for e in envs}), envs=envs)
     scores = {plots.PRESET_NAMES.get(m, m): v for m, v in raw.items()}

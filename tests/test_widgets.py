@@ -120,6 +120,24 @@ def test_interaction_sources_include_the_paper_and_reject_unknown_studies():
         widgets.interaction_table("no-such-study")
 
 
+def test_a_study_without_two_single_components_is_not_a_source_and_says_why(tmp_path, monkeypatch):
+    def study(name, presets):
+        rows = [dict(exp_name=m, env_name=e, seed=s, metric="eval_return", env_step=1000, agent_step=500,
+                     value=float(i + s)) for i, m in enumerate(presets) for e in ("dmc:a", "dmc:b") for s in (0, 1)]
+        (tmp_path / "data" / "runs" / name).mkdir(parents=True)
+        pd.DataFrame(rows).to_csv(tmp_path / "data" / "runs" / name / "results.csv", index=False)
+    study("only-sac", ["sac"])
+    study("no-baseline", ["sac+os", "sac+r"])
+    study("two-singles", ["sac", "sac+os", "sac+r"])
+    monkeypatch.setattr(widgets.paper, "repo_root", lambda: tmp_path)
+    assert widgets.interaction_sources() == ["paper", "two-singles"]
+    with pytest.raises(ValueError, match=r"study 'only-sac' has methods \['sac'\].*SAC\+OS"):
+        widgets.interaction_table("only-sac")
+    table = widgets.interaction_table("two-singles")
+    assert list(table.columns) == ["task", "gain OS", "gain R"]
+    np.testing.assert_allclose(table["gain R"], [2.0, 2.0])
+
+
 def test_interaction_table_of_each_study_builds():
     for source in widgets.interaction_sources()[1:]:
         table = widgets.interaction_table(source)
