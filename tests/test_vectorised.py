@@ -16,10 +16,17 @@ OBS, ACT = 5, 2
 SEEDS = [0, 1, 2]
 TIMING = {"steps_per_second", "cpu_seconds"}
 # Float rounding of batched vs single-member kernels (vectorised loops and their tails round
-# differently, and LayerNorm has a fused 1-member path), amplified by the updates. Agent level (40
-# updates): losses to RTOL/ATOL, parameters to RTOL/PARAM_ATOL. Run level (200 updates, measured
-# worst: 1.4e-4 relative on a logged entropy, 8e-6 absolute on a parameter): RUN_RTOL/RUN_PARAM_ATOL.
-RTOL, ATOL, PARAM_ATOL = 1e-4, 1e-6, 1e-5
+# differently, and LayerNorm has a fused 1-member path), amplified by the updates; how much depends
+# on the CPU's kernels, so the bounds keep a margin over the worst seen on any machine. Agent level
+# (40 updates; worst seen 1.1e-4 relative on sac+os+rstar+lap's actor loss at update 20, on a CPU
+# where CI's had passed 1e-4): losses to RTOL/ATOL, parameters to RTOL/PARAM_ATOL. Run level (200
+# updates, measured worst: 1.4e-4 relative on a logged entropy, 8e-6 absolute on a parameter):
+# RUN_RTOL/RUN_PARAM_ATOL. A parameter whose gradient is near zero can take a visibly different
+# Adam step under rounding (worst seen: 2.1e-5 on 1 of 1024 weights, the same run), so parameters
+# are held to half of one Adam step at smoke's learning rate 1e-4. A real parity bug (a member
+# reading another's batch, a shared optimiser state) moves every element by many steps and the
+# losses at order 1, far above these bounds.
+RTOL, ATOL, PARAM_ATOL = 1e-3, 1e-6, 5e-5
 RUN_RTOL, RUN_PARAM_ATOL = 1e-3, 5e-5
 
 
