@@ -132,8 +132,10 @@ class StopSignals:
     """``with StopSignals() as stop:`` SIGINT/SIGTERM set ``stop.signum`` instead of killing.
 
     Handlers are installed only in the main thread (elsewhere Python cannot), and the previous
-    handlers come back on exit. A second SIGINT while one is pending raises KeyboardInterrupt at
-    once; a second SIGTERM exits at once with the default action.
+    handlers come back on exit. A signal ignored when the block starts (``nohup ... &`` ignores
+    SIGINT) stays ignored: whoever started the process chose that, as POSIX shells honour it. A
+    second SIGINT while one is pending raises KeyboardInterrupt at once; a second SIGTERM exits at
+    once with the default action.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -161,7 +163,8 @@ class StopSignals:
     def __enter__(self) -> "StopSignals":
         if self.enabled and threading.current_thread() is threading.main_thread():
             for s in self.SIGNALS:
-                self._previous[s] = signal.signal(s, self._handle)
+                if signal.getsignal(s) is not signal.SIG_IGN:
+                    self._previous[s] = signal.signal(s, self._handle)
         return self
 
     def __exit__(self, *exc) -> None:

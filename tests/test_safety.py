@@ -59,13 +59,35 @@ def test_a_signal_sets_the_flag_and_the_handlers_come_back(capsys):
     assert "SIGTERM received: writing a checkpoint" in capsys.readouterr().out
 
 
-def test_a_second_sigint_stops_at_once():
+@pytest.fixture
+def python_sigint():
+    """SIGINT as an interactive Python has it, whatever the test process inherited (a background
+    ``nohup`` job starts with SIGINT ignored); restored afterwards."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
+def test_a_second_sigint_stops_at_once(python_sigint):
     with StopSignals() as stop:
         os.kill(os.getpid(), signal.SIGINT)
         assert stop.signum == signal.SIGINT
         with pytest.raises(KeyboardInterrupt):  # Python runs the handler right after the kill call
             os.kill(os.getpid(), signal.SIGINT)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_signal_ignored_on_entry_stays_ignored():
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with StopSignals() as stop:
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            os.kill(os.getpid(), signal.SIGINT)
+            assert not stop.requested
+            assert signal.getsignal(signal.SIGTERM) == stop._handle  # the other one is still caught
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
 
 
 def test_interrupted_exit_codes_follow_the_shell_convention(tmp_path):
