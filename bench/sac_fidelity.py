@@ -16,7 +16,8 @@ e.g. the width-256 candidate::
         --set run.eval_every=5000 --set run.eval_episodes=10 --out bench/results/pilot_w256
 
 This script only reads finished runs (a folder without ``manifest.json`` is listed as unfinished,
-never counted) and writes ``bench/results/sac_fidelity.json`` and ``.md``::
+never counted), applies the decision rule per candidate (:func:`verdicts`) and writes
+``bench/results/sac_fidelity.json`` and ``.md``::
 
     python bench/sac_fidelity.py --candidate w256=bench/results/pilot_w256
 """
@@ -75,13 +76,39 @@ def summarise(rows: list[dict], env_step: int) -> list[dict]:
     return out
 
 
+def verdicts(summary: list[dict], locomotion: list[str], seeds: int) -> list[dict]:
+    """Per candidate, the decision rule: it *passes* when its mean over ``seeds`` seeds is inside
+    the published range on every locomotion task, *fails* when it is outside on one of them, and is
+    *undecided* while a task lacks its ``seeds`` seeds (fewer seeds are shown, never decide)."""
+    out = []
+    for cand in sorted({r["candidate"] for r in summary}):
+        row, decided = {"candidate": cand}, []
+        for env in locomotion:
+            r = next((r for r in summary if r["candidate"] == cand and r["env"] == env), None)
+            if r is None or r["seeds"] < seeds:
+                row[env] = f"{r['seeds'] if r else 0} of {seeds} seeds"
+                continue
+            where = "inside" if r["inside"] else "below" if r["mean"] < r["published_min"] else "above"
+            row[env] = where
+            decided.append(where == "inside")
+        row["verdict"] = ("fails" if not all(decided) else
+                          "passes" if len(decided) == len(locomotion) else "undecided")
+        out.append(row)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--candidate", action="append", required=True, metavar="NAME=DIR",
                    help="a candidate scale and the folder of its SAC runs (repeatable)")
     p.add_argument("--env-step", type=int, default=ENV_STEP, help="the step compared (env steps)")
     p.add_argument("--json", type=Path, default=HERE / "results" / "sac_fidelity.json")
+    p.add_argument("--study", type=Path, default=HERE.parent / "studies" / "cpu-dmc.toml",
+                   help="its locomotion tasks and seed count are the rule's")
     args = p.parse_args(argv)
+    from roser_lib.sweep import load_study
+    study = load_study(args.study)
+    locomotion = [e for e in study.envs if TASK_CATEGORY.get(task_name(e)) == "locomotion"]
     rows, unfinished = [], []
     for spec in args.candidate:
         if "=" not in spec:
@@ -91,14 +118,19 @@ def main(argv: list[str] | None = None) -> int:
         rows += r
         unfinished += u
     summary = summarise(rows, args.env_step)
+    decided = verdicts(summary, locomotion, len(study.seeds))
     command = "python bench/sac_fidelity.py " + " ".join(sys.argv[1:] if argv is None else argv)
     result = manifest(command=command, env_step=args.env_step, runs=rows, summary=summary,
-                      unfinished=unfinished,
+                      verdicts=decided, study=str(args.study), unfinished=unfinished,
                       rule="candidate passes a task when its seed mean at env_step lies inside the "
                            "published [min, max] (roser_lib.reference.published_range)")
     write_json(args.json, result)
     md = (f"# SAC fidelity at {args.env_step} env steps\n\n`{command}`\n\ncommit `{result['git_commit']}`, "
-          f"created {result['created']}\n\n" + md_table(summary, list(summary[0]) if summary else ["candidate"])
+          f"created {result['created']}\n\n"
+          f"Decision rule: a candidate passes when its mean over {len(study.seeds)} seeds lies inside the "
+          f"published range on every locomotion task of `{args.study.name}`; fewer seeds are shown but "
+          f"never decide.\n\n" + md_table(decided, ["candidate", *locomotion, "verdict"])
+          + "\n\nPer task:\n\n" + md_table(summary, list(summary[0]) if summary else ["candidate"])
           + "\n\nPer run:\n\n" + md_table(rows, list(rows[0]) if rows else ["candidate"])
           + (f"\n\nUnfinished (not counted): {', '.join(unfinished)}\n" if unfinished else "\n"))
     atomic_write_text(args.json.with_suffix(".md"), md)
