@@ -72,7 +72,6 @@ def main() -> None:
     args = p.parse_args()
 
     import torch
-    from roser_lib.config import canonical_preset
     from roser_lib.provenance import atomic_write_text, manifest, write_json
     from roser_lib.study import load_study
     torch.set_num_threads(1)
@@ -81,6 +80,7 @@ def main() -> None:
     json_path = args.json or HERE / "results" / f"study_budget_{study.name}.json"
     previous = json.loads(json_path.read_text()) if json_path.exists() else {}
     command = shlex.join(["python", "bench/study_budget.py", *sys.argv[1:]])
+    listed = [n for n in study.presets if n not in study.aliases()]  # an alias trains no cell of its own
     presets = [n for n in (args.presets or study.presets) if n not in study.aliases()]
     load_start, started = os.getloadavg(), time.perf_counter()
     rows = []
@@ -98,16 +98,17 @@ def main() -> None:
         print(f"{name:14s} {r['cpu_s_per_agent_step'] * 1000:7.1f} CPU ms per agent step (all {len(study.seeds)} seeds), "
               f"cell {r['cell_cpu_hours']:.2f} CPU-h", flush=True)
     rows = merge_rows(rows, previous, "rows", key=lambda r: r["preset"])
+    # rows are keyed by the study's own preset names (never an alias: those are skipped above)
     per_cell = {r["preset"]: r["cell_cpu_hours"] for r in rows}
-    grid = sum(per_cell.get(canonical_preset(n), per_cell.get(n, 0.0)) for n in study.presets
-               if n not in study.aliases()) * len(study.envs)
-    missing = [n for n in study.presets if n not in study.aliases() and n not in per_cell]
+    measured = [n for n in listed if n in per_cell]
+    missing = [n for n in listed if n not in per_cell]
+    grid = sum(per_cell[n] for n in measured) * len(study.envs)
     result = manifest(command=command, settings={
         "study": study.name, "scale": study.scale, "env": env, "warmup": args.warmup, "steps": args.steps,
         "threads": 1, "budget_cpu_hours": args.budget_cpu_hours, "measure_seeds": args.measure_seeds},
         load_average_start=load_start, load_average_end=os.getloadavg(),
         bench_wall_s=time.perf_counter() - started, rows=rows, grid_cpu_hours=grid,
-        grid_cells=len(study.envs) * len(per_cell), presets_not_measured=missing,
+        grid_cells=len(study.envs) * len(measured), presets_not_measured=missing,
         fits_budget=grid <= args.budget_cpu_hours and not missing)
     write_json(json_path, result)
     table = md_table(rows, ["preset", "env", "measured_seeds", "study_seeds", "cpu_s_per_agent_step", "cell_cpu_hours",
@@ -115,7 +116,7 @@ def main() -> None:
     md = (f"# Study budget: {study.name} (bench/study_budget.py)\n\n`{command}`, scale {study.scale}, "
           f"{args.warmup} warm-up + {args.steps} timed learning steps per variant on {env}, one thread, load "
           f"average {load_start[0]:.1f} at the start.\n\n{table}\n\nGrid estimate: **{grid:.1f} CPU-hours** for "
-          f"{len(study.envs)} envs x {len(per_cell)} variants (evaluation and warm-up left out)"
+          f"{len(study.envs)} envs x {len(measured)} variants (evaluation and warm-up left out)"
           + (f"; not measured: {', '.join(missing)}" if missing else "")
           + f". Budget: {args.budget_cpu_hours:g} CPU-hours.\n")
     atomic_write_text(json_path.with_suffix(".md"), md)
