@@ -94,6 +94,11 @@ def study_design(study_file: str | Path) -> dict:
                 seeds=[int(s) for s in spec["seeds"]], categories=categories, file=str(path))
 
 
+def scope_envs(design: dict, scope: str) -> list[str]:
+    """The design's envs in a scope (``"all"`` or a category), in the design's order."""
+    return [e for e in design["envs"] if scope == "all" or design["categories"][e] == scope]
+
+
 def run_scores(results: pd.DataFrame) -> pd.DataFrame:
     """One row per run: ``max`` (best evaluation) and ``final`` (last evaluation), both / 1000."""
     stats._need_columns(results, stats.LONG_COLUMNS, "results table")
@@ -207,13 +212,19 @@ def compute_findings(results: pd.DataFrame, design: dict, reps: int | None = Non
                      seed: int = 0) -> pd.DataFrame:
     """One row per finding and scope: estimate, 95% CI, verdict, the paper's number, and the
     final-evaluation sensitivity (``final_*``). Columns in ``data/runs/cpu-dmc/README.md``."""
+    return findings_of_runs(run_scores(results), design, reps, seed)
+
+
+def findings_of_runs(runs: pd.DataFrame, design: dict, reps: int | None = None,
+                     seed: int = 0) -> pd.DataFrame:
+    """:func:`compute_findings` of a :func:`run_scores` table, which may lack cells or be empty
+    (a study before its first results): every finding short of cells is inconclusive."""
     reps = stats.default_reps(reps)
-    runs = run_scores(results)
     paper_df = paper_numbers().set_index(["finding", "scope"])
     rows = []
     for f in FINDINGS:
         for scope in SCOPES:
-            envs = [e for e in design["envs"] if scope == "all" or design["categories"][e] == scope]
+            envs = scope_envs(design, scope)
             row = dict(finding=f.id, claim=f.claim, scope=scope, direction=f.direction,
                        primary=scope == f.primary_scope,
                        contrast=" ".join(f"{'+' if w > 0 else '-'}{abs(w)}·S({p})"
@@ -260,8 +271,14 @@ def per_task_contrasts(results: pd.DataFrame, design: dict, reps: int | None = N
                        seed: int = 0) -> pd.DataFrame:
     """Each finding's contrast task by task (means over seeds), with a 95% CI over seeds:
     where does the effect hold? Findings with missing cells are left out."""
+    return per_task_of_runs(run_scores(results), design, reps, seed)
+
+
+def per_task_of_runs(runs: pd.DataFrame, design: dict, reps: int | None = None,
+                     seed: int = 0) -> pd.DataFrame:
+    """:func:`per_task_contrasts` of a :func:`run_scores` table (empty while no finding has all
+    its cells)."""
     reps = stats.default_reps(reps)
-    runs = run_scores(results)
     rows = []
     for f in FINDINGS:
         if missing_cells(runs, f.weights, design["envs"], design["seeds"]):
@@ -293,11 +310,6 @@ def iqm_intervals(arrays: dict, reps: int, seed: int = 0) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _display(preset: str) -> str:
-    from roser_lib.plots import PRESET_NAMES
-    return PRESET_NAMES.get(preset, preset)
-
-
 def write_figures(results: pd.DataFrame, design: dict, table: pd.DataFrame,
                   per_task: pd.DataFrame, out: Path, reps: int, seed: int = 0) -> list[Path]:
     """The chapters' figures as PNGs in ``out``: learning curves (all variants and per finding),
@@ -309,7 +321,7 @@ def write_figures(results: pd.DataFrame, design: dict, table: pd.DataFrame,
     envs, seeds = design["envs"], design["seeds"]
     complete = [p for p in design["presets"] if not missing_cells(runs, [p], envs, seeds)]
     ev = results[(results["metric"] == METRIC) & results["env_name"].isin(envs)]
-    ev = ev.assign(exp_name=ev["exp_name"].map(_display))
+    ev = ev.assign(exp_name=ev["exp_name"].map(plots.display_name))
     ci = stats.curve_intervals(ev, METRIC, reps=reps, seed=seed)  # one bootstrap, 8 figures
     figs = {"curves": plots.learning_curves(None, envs=envs, ci=ci)}
     if "SAC" in set(ci["exp_name"]):  # our SAC beside published SACs (the fidelity check)
@@ -322,18 +334,17 @@ def write_figures(results: pd.DataFrame, design: dict, table: pd.DataFrame,
         figs["sac_vs_published"] = plots.add_reference_ranges(
             plots.learning_curves(None, envs=envs, ci=ci, methods=["SAC"]), ranges)
     for f in FINDINGS:
-        names = [_display(p) for p in f.weights]
+        names = [plots.display_name(p) for p in f.weights]
         if set(names) <= set(ci["exp_name"]):
             figs[f"curves_finding{f.id}"] = plots.learning_curves(None, envs=envs, ci=ci,
                                                                   methods=names)
     if complete:
         for score, name, what in (("final", "scores_final", "last evaluation return"),
                                   ("max", "scores", "max evaluation return")):
-            arrays = {_display(p): a for p, a in
+            arrays = {plots.display_name(p): a for p, a in
                       score_arrays(runs, complete, envs, seeds, score).items()}
             agg = pd.concat([iqm_intervals(
-                {m: a[:, [j for j, e in enumerate(envs) if sc == "all"
-                          or design["categories"][e] == sc]] for m, a in arrays.items()},
+                {m: a[:, [envs.index(e) for e in scope_envs(design, sc)]] for m, a in arrays.items()},
                 reps, seed).assign(scope=sc) for sc in SCOPES])
             figs[name] = plots.interval_plot(agg, panel="scope", xlabel=f"IQM of {what} / 1000",
                                              title=f"Score = {what} / 1000, IQM over seeds x tasks")
@@ -366,12 +377,12 @@ def corners_figure(arrays: dict, table: pd.DataFrame, reps: int, seed: int = 0):
     from roser_lib import plots
     corners = ["sac", "sac+os", "sac+r", "sac+os+r"]
     inter = table[(table["finding"] == 3) & (table["scope"] == "all")].iloc[0]
-    if not ({_display(p) for p in corners} <= set(arrays) and np.isfinite(inter["estimate"])):
+    if not ({plots.display_name(p) for p in corners} <= set(arrays) and np.isfinite(inter["estimate"])):
         return None
-    cells = iqm_intervals({p: arrays[_display(p)] for p in corners}, reps, seed)
+    cells = iqm_intervals({p: arrays[plots.display_name(p)] for p in corners}, reps, seed)
     cells["OS"] = cells["method"].map(lambda m: "with OS" if "os" in m else "without OS")
     cells["R"] = cells["method"].map(lambda m: "with R" if "+r" in m else "without R")
-    cells["label"] = cells["method"].map(_display)
+    cells["label"] = cells["method"].map(plots.display_name)
     return plots.corner_matrix_plot(cells, row="R", col="OS", interaction=inter.to_dict(),
                                     title="The OS x R corners (IQM, all tasks)")
 

@@ -61,10 +61,15 @@ PRESET_NAMES = {"sac": "SAC", "sac+r": "SAC+R", "sac+os": "SAC+OS", "sac+er": "S
                 "ddpg+naive-stack": "DDPG+Naive Stack", "ddpg+roser": "DDPG+ROSER"}
 
 
+def display_name(preset: str) -> str:
+    """The paper's method name of a preset (``sac+os`` -> ``SAC+OS``); other names unchanged."""
+    return PRESET_NAMES.get(preset, preset)
+
+
 def method_color(name: str) -> str:
     """Fixed colour per method (paper names or preset names); DDPG variants share their SAC
     counterpart's colour."""
-    name = PRESET_NAMES.get(name, name)
+    name = display_name(name)
     key = name[len("DDPG+"):] if name.startswith("DDPG+") else ("SAC" if name == "DDPG" else name)
     if key in METHOD_COLORS:
         return METHOD_COLORS[key]

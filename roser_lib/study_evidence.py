@@ -115,12 +115,17 @@ def grid_status(name: str = "cpu-dmc", root=None) -> pd.DataFrame:
     return out
 
 
+def _preset_by_task(g: pd.DataFrame, values: str) -> pd.DataFrame:
+    """A column of :func:`grid_status` as a preset x task table, in the study's order."""
+    table = g.pivot(index="preset", columns="task", values=values)
+    return table.loc[list(dict.fromkeys(g["preset"])), list(dict.fromkeys(g["task"]))]
+
+
 def study_status(name: str = "cpu-dmc", root=None) -> pd.DataFrame:
     """The grid as a table: preset x task, ``finished seeds / seeds`` in each cell."""
     g = grid_status(name, root)
-    cells = g.assign(seeds_text=g["seeds_finished"].astype(str) + "/" + g["seeds"].astype(str))
-    table = cells.pivot(index="preset", columns="task", values="seeds_text")
-    return table.loc[list(dict.fromkeys(g["preset"])), list(dict.fromkeys(g["task"]))]
+    text = g["seeds_finished"].astype(str) + "/" + g["seeds"].astype(str)
+    return _preset_by_task(g.assign(seeds_text=text), "seeds_text")
 
 
 def status_values(name: str = "cpu-dmc", root=None) -> dict:
@@ -165,8 +170,7 @@ def _awaiting(g: pd.DataFrame) -> list[str]:
 def _awaits_figure(g: pd.DataFrame, title: str):
     """The cells a figure needs, coloured by finished seeds: what a figure shows until its data are in."""
     plots.set_style()
-    grid = g.pivot(index="preset", columns="task", values="seeds_finished")
-    grid = grid.loc[list(dict.fromkeys(g["preset"])), list(dict.fromkeys(g["task"]))]
+    grid = _preset_by_task(g, "seeds_finished")
     n = int(g["seeds"].iloc[0])
     fig, ax = plt.subplots(figsize=(1.7 * grid.shape[1] + 2.5, 0.45 * grid.shape[0] + 1.6))
     ax.imshow(grid.to_numpy(float), cmap="Greens", vmin=0, vmax=n, aspect="auto")
@@ -188,23 +192,10 @@ def _awaits_figure(g: pd.DataFrame, title: str):
 # ------------------------------------------------------------------------------- the findings
 @lru_cache(maxsize=8)
 def _tables(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """``findings.compute_findings`` and ``per_task_contrasts`` of the study (empty: every row
-    inconclusive with its missing cells, as the rule says)."""
-    if data.results is not None:
-        return (findings.compute_findings(data.results, data.design, data.reps, data.seed),
-                findings.per_task_contrasts(data.results, data.design, data.reps, data.seed))
-    pn = findings.paper_numbers().set_index(["finding", "scope"])
-    rows = []
-    for f in findings.FINDINGS:
-        for scope in findings.SCOPES:
-            envs = [e for e in data.design["envs"]
-                    if scope == "all" or data.design["categories"][e] == scope]
-            lack = "; ".join(findings.missing_cells(data.runs, f.weights, envs, data.design["seeds"]))
-            rows.append(dict(finding=f.id, scope=scope, estimate=np.nan, ci_low=np.nan,
-                             ci_high=np.nan, verdict=f"inconclusive (cells missing: {lack})",
-                             primary=scope == f.primary_scope, claim=f.claim,
-                             direction=f.direction, reps=data.reps, **pn.loc[(f.id, scope)]))
-    return pd.DataFrame(rows), pd.DataFrame()
+    """``findings.compute_findings`` and ``per_task_contrasts`` of the study's runs (none yet:
+    every row inconclusive with its missing cells, as the rule says)."""
+    return (findings.findings_of_runs(data.runs, data.design, data.reps, data.seed),
+            findings.per_task_of_runs(data.runs, data.design, data.reps, data.seed))
 
 
 def findings_table(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> pd.DataFrame:
@@ -269,8 +260,7 @@ def _scores_figure(data: StudyData, runs: pd.DataFrame, presets, envs, complete:
     panels = [(reference.task_name(e), runs[runs["env_name"] == e]) for e in envs
               if (runs["env_name"] == e).any()]
     if complete:
-        scope = [e for e in data.design["envs"] if f.primary_scope == "all"
-                 or data.design["categories"][e] == f.primary_scope]
+        scope = findings.scope_envs(data.design, f.primary_scope)
         panels.append((f"{f.primary_scope} tasks (IQM over seeds x tasks)",
                        runs[runs["env_name"].isin(scope)]))
     fig, axes = plt.subplots(1, len(panels), figsize=(2.6 * len(panels) + 1.2, 3.6),
@@ -282,7 +272,7 @@ def _scores_figure(data: StudyData, runs: pd.DataFrame, presets, envs, complete:
                 ax.text(i, 0.5, "awaits", ha="center", va="center", rotation=90,
                         fontsize="small", color="0.4", transform=ax.get_xaxis_transform())
                 continue
-            name, color = findings._display(p), plots.method_color(p)
+            name, color = plots.display_name(p), plots.method_color(p)
             arr = x.pivot(index="seed", columns="env_name", values="max").dropna().to_numpy(float)
             if arr.shape[0] >= 2:  # a CI needs two runs per task
                 c = findings.iqm_intervals({name: arr}, data.reps, data.seed).iloc[0]
@@ -292,7 +282,7 @@ def _scores_figure(data: StudyData, runs: pd.DataFrame, presets, envs, complete:
             ax.scatter(i + np.linspace(-0.15, 0.15, len(x)), x["max"], s=14, color=color,
                        zorder=3, gid=f"dots:{title}:{p}")
         ax.set_xlim(-0.5, len(presets) - 0.5)
-        ax.set_xticks(range(len(presets)), [findings._display(p) for p in presets],
+        ax.set_xticks(range(len(presets)), [plots.display_name(p) for p in presets],
                       rotation=30, ha="right", fontsize="small")
         ax.set_title(title, fontsize="small")
     axes[0][0].set_ylabel(SCORE_LABEL)
@@ -313,14 +303,14 @@ def finding_evidence(finding_id: int, name: str = "cpu-dmc", root=None, reps=Non
     table, _ = _tables(data)
     row = table[(table["finding"] == f.id) & (table["scope"] == f.primary_scope)].iloc[0]
     g = grid_status(name, root)
-    need = g[g["preset"].isin(f.weights) & (g["category"].eq(f.primary_scope)
-                                            | (f.primary_scope == "all"))]
+    scope = findings.scope_envs(data.design, f.primary_scope)
+    need = g[g["preset"].isin(f.weights) & g["env"].isin(scope)]
     presets, complete = list(f.weights), bool(need["finished"].all())
     figures = {}
     done_envs = list(dict.fromkeys(need.loc[need["finished"], "env"]))
     if done_envs:
         ev = _finished_only(data.results[data.results["metric"] == findings.METRIC], need)
-        ev = ev.assign(exp_name=ev["exp_name"].map(findings._display))
+        ev = ev.assign(exp_name=ev["exp_name"].map(plots.display_name))
         figures["curves"] = plots.learning_curves(
             ev, metric=findings.METRIC, step="env_step", reps=data.reps, seed=data.seed,
             envs=done_envs, ylabel="evaluation return (mean over its episodes)")
@@ -352,7 +342,7 @@ def _complete_arrays(data: StudyData, g: pd.DataFrame) -> dict:
     """``{display name: (seeds, tasks) max scores}`` of the presets with every cell finished."""
     ok = [p for p in data.design["presets"] if g[g["preset"] == p]["finished"].all()]
     arrays = findings.score_arrays(data.runs, ok, data.design["envs"], data.design["seeds"])
-    return {findings._display(p): a for p, a in arrays.items()}
+    return {plots.display_name(p): a for p, a in arrays.items()}
 
 
 def _partial_text(what: str, g: pd.DataFrame) -> str:

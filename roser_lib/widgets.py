@@ -272,7 +272,7 @@ def rsnorm_explorer():
 # ------------------------------------------------------------------------- interactions
 def _study_singles(methods) -> list[str]:
     """The single components a set of method names covers (``SAC+OS`` -> ``OS``), if SAC is there."""
-    lat = synergy.lattice(dict.fromkeys(plots.PRESET_NAMES.get(m, m) for m in methods))
+    lat = synergy.lattice(dict.fromkeys(plots.display_name(m) for m in methods))
     return sorted(c for corner in lat if len(corner) == 1 for c in corner) if frozenset() in lat else []
 
 
@@ -306,7 +306,7 @@ def _scores(source: str) -> tuple[dict, list[str], str]:
     results = pd.read_csv(paths[source])
     envs = list(dict.fromkeys(results["env_name"]))
     raw, envs = stats.score_matrix(results, stats.normaliser_table({e: 1.0 for e in envs}), envs=envs)
-    scores = {plots.PRESET_NAMES.get(m, m): v for m, v in raw.items()}
+    scores = {plots.display_name(m): v for m, v in raw.items()}
     return scores, envs, f"final eval_return (study {source}, mean over seeds)"
 
 
