@@ -128,7 +128,7 @@ def summarise(runs: list[dict], env: str) -> tuple[list[dict], float, float]:
 
 
 def write_results(json_path: Path, args, command: str, runs: list[dict], repeats_done: int,
-                  discounts: dict, act_dims: dict, load_start, start_commit: str) -> str:
+                  discounts: dict, act_dims: dict, load_start) -> str:
     """JSON + Markdown from the runs of the ``repeats_done`` repeats finished so far (written after
     every repeat, atomically, so a killed measurement keeps what it measured); returns the Markdown."""
     import stable_baselines3
@@ -145,7 +145,6 @@ def write_results(json_path: Path, args, command: str, runs: list[dict], repeats
         "hidden": [256, 256], "batch_size": 256, "updates_per_agent_step": 1, "device": "cpu", "torch_threads": 1,
         "optimizer": "AdamW(lr=1e-4, weight_decay=1e-2)", "initial_temperature": 0.01,
         "target_entropy": "-|A|/2", "sb3_env": "roser_lib.envs.make_env(env, seed)", "quick": args.quick},
-        git_commit=start_commit,   # the code that was imported and timed, not HEAD at write time
         repeats_done=repeats_done, complete=repeats_done == args.repeats,
         stable_baselines3_version=stable_baselines3.__version__, runs=runs, summary=summary, per_env=per_env,
         loadavg_start=load_start, loadavg_end=os.getloadavg())
@@ -196,7 +195,6 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from roser_lib.envs import discount_heuristic, episode_agent_steps, make_env
-    from roser_lib.provenance import git_commit
 
     torch.set_num_threads(1)
     act_dims, discounts = {}, {}
@@ -207,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
         fixed = our_config(env, args.warmup, args.steps, args.seed).agent.discount
         discounts[env] = fixed if fixed is not None else discount_heuristic(episode_agent_steps(probe))
         probe.close()
-    load_start, start_commit = os.getloadavg(), git_commit()
+    load_start = os.getloadavg()
     runs = []
     with tqdm(total=2 * args.repeats * len(args.envs), desc="throughput runs") as bar:
         for rep in range(args.repeats):
@@ -226,8 +224,7 @@ def main(argv: list[str] | None = None) -> int:
                     bar.update()
                     tqdm.write(f"repeat {rep} {env} {r['impl']}: {r['learning_sps']:.1f} agent steps/s "
                                f"(learning phase), {1000 / r['learning_sps']:.2f} ms/step")
-            md = write_results(json_path, args, command, runs, rep + 1, discounts, act_dims, load_start,
-                               start_commit)
+            md = write_results(json_path, args, command, runs, rep + 1, discounts, act_dims, load_start)
     print(md)
     print(f"wrote {json_path} and {json_path.with_suffix('.md')}")
     return 0
