@@ -14,7 +14,7 @@ __version__ = "0.1.0"
 # Lazy exports: `import roser_lib` stays cheap; simulators and torch load on first use.
 _EXPORTS = {
     "make_env": "envs", "list_envs": "envs",
-    "preset": "config", "Config": "config", "diff": "config", "PRESETS": "config",
+    "preset": "presets", "Config": "config", "diff": "config", "PRESETS": "presets",
     "train": "trainer", "load_run": "trainer", "Run": "trainer", "load_agent": "policy",
     "run_mode": "mode",
 }

@@ -16,8 +16,8 @@ import shlex
 import sys
 from pathlib import Path
 
-from .config import (PRESET_ALIASES, PRESETS, SCALES, canonical_preset, coerce, diff, field_help, preset,
-                     resolve_key, with_overrides)
+from .config import coerce, diff, field_help, resolve_key, with_overrides
+from .presets import PRESET_ALIASES, PRESETS, SCALES, canonical_preset, preset
 
 PRESET_CHOICES = list(PRESETS) + list(PRESET_ALIASES)
 

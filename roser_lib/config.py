@@ -1,28 +1,11 @@
 """One config object per run, as nested dataclasses (MR.Q/SimBa style).
 
-A *preset* is the paper's name for a variant (``sac``, ``sac+os``, ``roser`` ...). Every preset is
-built from the same base config at a given *scale* and differs from ``sac`` only in the fields that
-define its components, so an ablation is literally a one-field diff (:func:`diff`).
-
-Scales:
-
-* ``paper``: the paper's hyperparameter tables (Appendix "Hyperparameters").
-* ``demo``: small enough that a CPU learner sees learning within minutes: hidden width 64, one
-  residual block, batch 64, replay ratio 1, 2k warm-up steps, and learning rate 3e-4 (SAC's
-  original value) instead of the paper's 1e-4, because demo runs are 10-100x shorter than the
-  paper's 500k agent steps and at 1e-4 SAC does not learn Pendulum within 10k steps (measured:
-  ``bench/sac_learning.py``). With R the encoder gets one update every other agent step
-  (``rep.replay_ratio`` 0.5: bursts of 125 every 250 steps, where the paper has 250), so that a
-  50k-step ``roser`` run fits in 15 minutes on one CPU core (``bench/components.py --roser-50k``).
-  Every preset gets the same scale changes, so the components, the thing the book compares, are
-  exactly the paper's.
-* ``fidelity``: ``demo`` with the networks and batches widened to 256 (actor, critic, encoder
-  hidden, zs and zsa 256, za 128, batch 256 for the RL and the encoder updates): the candidate
-  scale of the cpu-dmc study, chosen by SAC fidelity rather than by whether components help (issue
-  9: at demo width our SAC ends far below published SACs on walker-walk; the pilot compares this
-  scale's SAC at 100k env steps with the published range, ``bench/sac_fidelity.py``,
-  ``data/runs/cpu-dmc/README.md``). Sizes only; budgets and learning rates are demo's.
-* ``smoke``: seconds; numbers are meaningless. Used by tests, CI and nbval.
+Every hyperparameter is a field of one section (``run``, ``agent``, ``net``, ``rep``, ``replay``)
+with its one-line meaning and its valid values; :data:`FIELDS` is that table, :func:`validate`
+checks a config against it (and the rules between fields), :func:`with_overrides` applies
+``{'section.field': value}`` changes, and :func:`diff` says in which fields two configs differ.
+The paper's variants and the scales are ``roser_lib.presets`` (re-exported here: ``preset``,
+``PRESETS``, ``SCALE_OVERRIDES`` ...); a field's type and range checks are ``roser_lib.fieldspec``.
 """
 from __future__ import annotations
 
@@ -30,13 +13,14 @@ import dataclasses
 import difflib
 import hashlib
 import json
-import math
-import re
 import typing
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-SCALES = ("paper", "fidelity", "demo", "smoke")
+from .fieldspec import FieldSpec, parse_value, range_error, type_error
+# re-exported, so that `from roser_lib.config import preset` (chapters, tests, bench) keeps working
+from .presets import PRESET_ALIASES, PRESETS, SCALE_OVERRIDES, SCALES, canonical_preset, preset  # noqa: F401
+
 ALGOS = ("sac", "ddpg")
 BACKBONES = ("mlp", "simba")
 REPRESENTATIONS = ("none", "mrq")
@@ -239,44 +223,6 @@ class Config:
 
 # ------------------------------------------------------------------------- field table, checks
 
-@dataclass(frozen=True)
-class FieldSpec:
-    """One config field: its dotted name, annotation, default, one-line meaning and valid values."""
-
-    key: str
-    type: Any
-    default: Any
-    help: str
-    valid: str | tuple | None
-    hashed: bool
-
-    @property
-    def allows_none(self) -> bool:
-        return type(None) in typing.get_args(self.type)
-
-    @property
-    def base(self) -> Any:
-        """The annotation without ``| None`` (``int``, ``float``, ``str``, ``bool``, ``tuple[...]``)."""
-        args = [a for a in typing.get_args(self.type) if a is not type(None)]
-        return args[0] if self.allows_none else self.type
-
-    @property
-    def type_name(self) -> str:
-        base = self.base
-        name = "tuple[float, float]" if typing.get_origin(base) is tuple else base.__name__
-        return name + (" | None" if self.allows_none else "")
-
-    @property
-    def valid_text(self) -> str:
-        if isinstance(self.valid, tuple):
-            text = "one of " + ", ".join(self.valid)
-        else:
-            text = self.valid or ""
-        if self.allows_none:
-            text = f"{text} or None" if text else "None allowed"
-        return text
-
-
 def _field_specs() -> dict[str, FieldSpec]:
     specs = {}
     for sec in fields(Config):
@@ -291,7 +237,6 @@ def _field_specs() -> dict[str, FieldSpec]:
 
 FIELDS: dict[str, FieldSpec] = _field_specs()
 UNHASHED = tuple(k for k, s in FIELDS.items() if not s.hashed)
-_INTERVAL = re.compile(r"^([\[(])\s*(-?inf|[-+0-9.e]+)\s*,\s*(-?inf|[-+0-9.e]+)\s*([\])])$")
 
 
 def field_help() -> str:
@@ -318,56 +263,12 @@ def diff(a: Config, b: Config) -> dict[str, tuple[Any, Any]]:
     return {k: (fa[k], fb[k]) for k in fa if fa[k] != fb[k]}
 
 
-def _is_real(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _type_error(spec: FieldSpec, value: Any) -> str | None:
-    """Why ``value`` does not fit ``spec``'s annotation (None when it fits)."""
-    if value is None:
-        return None if spec.allows_none else f"{spec.key}=None: expected {spec.type_name}"
-    base = spec.base
-    if typing.get_origin(base) is tuple:
-        ok = isinstance(value, tuple) and len(value) == 2 and all(_is_real(v) for v in value)
-    elif base is bool:
-        ok = isinstance(value, bool)
-    elif base is int:
-        ok = isinstance(value, int) and not isinstance(value, bool)
-    elif base is float:
-        ok = _is_real(value)
-    else:
-        ok = isinstance(value, base)
-    return None if ok else f"{spec.key}={value!r}: expected {spec.type_name}, got {type(value).__name__}"
-
-
-def _range_error(spec: FieldSpec, value: Any) -> str | None:
-    """Why ``value`` is outside ``spec.valid`` (None when inside, or when the field has no range)."""
-    if value is None:
-        return None
-    if isinstance(spec.valid, tuple):
-        if value not in spec.valid:
-            return f"{spec.key}={value!r} is not valid; choose one of {', '.join(map(repr, spec.valid))}"
-        return None
-    values = value if isinstance(value, tuple) else (value,)
-    if any(isinstance(v, float) and not math.isfinite(v) for v in values) and spec.valid is None:
-        return f"{spec.key}={value!r} must be finite"
-    if spec.valid is None or not _is_real(values[0]):
-        return None
-    lo_b, lo, hi, hi_b = _INTERVAL.match(spec.valid).groups()  # type: ignore[union-attr]
-    lo, hi = float(lo), float(hi)
-    for v in values:
-        ok = (lo <= v if lo_b == "[" else lo < v) and (v <= hi if hi_b == "]" else v < hi)
-        if not ok:  # also catches NaN, which fails every comparison
-            return f"{spec.key}={value!r} is out of range: valid {spec.valid_text}"
-    return None
-
-
 def validate(cfg: Config) -> Config:
     """Check every field's type and range (:data:`FIELDS`) and the cross-field rules; raise a
     ValueError naming the field, the value and what is valid. :func:`train` calls it first."""
     for key, value in flatten(cfg).items():
         spec = FIELDS[key]
-        err = _type_error(spec, value) or _range_error(spec, value)
+        err = type_error(spec, value) or range_error(spec, value)
         if err:
             raise ValueError(err)
     if cfg.rep.bypass and cfg.rep.kind == "none":
@@ -398,88 +299,6 @@ def validate(cfg: Config) -> Config:
     return cfg
 
 
-# ----------------------------------------------------------------------------------- presets
-
-# Each preset: the component fields it sets, nothing else.
-_OS = {"net.backbone": "simba", "net.rsnorm": True}
-_R = {"rep.kind": "mrq"}
-_RSTAR = {"rep.kind": "mrq", "rep.bypass": True}
-_ER_P = {"replay.rule": "relo"}
-_ER_U2P = {"replay.rule": "relo", "replay.alpha_schedule": "u2p"}
-_DDPG = {"agent.algo": "ddpg"}
-
-PRESETS: dict[str, dict[str, Any]] = {
-    "sac": {},
-    "sac+r": {**_R},
-    "sac+os": {**_OS},
-    "sac+er": {**_ER_P},
-    "naive-stack": {**_OS, **_R, **_ER_P},
-    "roser": {**_OS, **_RSTAR, **_ER_U2P},
-    "sac+os+r": {**_OS, **_R},
-    "sac+os+rstar": {**_OS, **_RSTAR},
-    "roser(p)": {**_OS, **_RSTAR, **_ER_P},
-    "sac+rstar": {**_RSTAR},
-    "sac+er(u2p)": {**_ER_U2P},
-    "sac+os+er": {**_OS, **_ER_P},
-    # the replay comparison, all on SAC+OS+R-star (paper appendix "Analysis of ER"); its uniform and
-    # relo members are sac+os+rstar and roser(p) (see PRESET_ALIASES)
-    "sac+os+rstar+per": {**_OS, **_RSTAR, "replay.rule": "per"},
-    "sac+os+rstar+lap": {**_OS, **_RSTAR, "replay.rule": "lap"},
-    "sac+os+rstar+laber": {**_OS, **_RSTAR, "replay.rule": "laber"},
-    "ddpg": {**_DDPG},
-    "ddpg+naive-stack": {**_DDPG, **_OS, **_R, **_ER_P},
-    "ddpg+roser": {**_DDPG, **_OS, **_RSTAR, **_ER_U2P},
-}
-
-# Presets that are the same config as another preset under a second name (the paper names them
-# in two tables). Resolved by :func:`preset`, so a sweep trains each config once.
-PRESET_ALIASES: dict[str, str] = {
-    "sac+os+rstar+uniform": "sac+os+rstar",
-    "sac+os+rstar+relo": "roser(p)",
-}
-
-
-def canonical_preset(name: str) -> str:
-    """The preset a name stands for: itself, or the preset an alias (:data:`PRESET_ALIASES`) names."""
-    name = PRESET_ALIASES.get(name, name)
-    if name not in PRESETS:
-        choices = list(PRESETS) + list(PRESET_ALIASES)
-        close = difflib.get_close_matches(name, choices, n=3)
-        hint = f" Did you mean {', '.join(close)}?" if close else ""
-        raise ValueError(f"unknown preset {name!r}.{hint} Valid presets: {', '.join(choices)}")
-    return name
-
-
-# What each scale changes relative to the paper's tables: sizes and budgets only, never methods.
-_DEMO: dict[str, Any] = {
-    "run.total_agent_steps": 50_000, "run.eval_every": 2_500, "run.eval_episodes": 5,
-    "run.log_every": 500, "run.checkpoint_every": 10_000,
-    "agent.batch_size": 64, "agent.replay_ratio": 1, "agent.warmup_steps": 2_000,
-    "agent.buffer_size": 200_000, "agent.actor_lr": 3e-4, "agent.critic_lr": 3e-4,
-    "agent.temperature_lr": 3e-4,
-    "net.critic_hidden": 64, "net.actor_hidden": 64, "net.critic_blocks": 1,
-    "rep.zs_dim": 64, "rep.za_dim": 32, "rep.zsa_dim": 64, "rep.hidden": 64,
-    "rep.batch_size": 64, "rep.lr": 3e-4, "rep.replay_ratio": 0.5,
-}
-SCALE_OVERRIDES: dict[str, dict[str, Any]] = {
-    "paper": {},
-    # demo's budgets and learning rates, sizes widened (see the module docstring)
-    "fidelity": {**_DEMO, "agent.batch_size": 256, "net.critic_hidden": 256, "net.actor_hidden": 256,
-                 "rep.zs_dim": 256, "rep.za_dim": 128, "rep.zsa_dim": 256, "rep.hidden": 256,
-                 "rep.batch_size": 256},
-    "demo": _DEMO,
-    "smoke": {
-        "run.total_agent_steps": 300, "run.eval_every": 150, "run.eval_episodes": 1,
-        "run.log_every": 50, "run.checkpoint_every": 100,
-        "agent.batch_size": 16, "agent.replay_ratio": 1, "agent.warmup_steps": 100,
-        "agent.buffer_size": 10_000,
-        "net.critic_hidden": 16, "net.actor_hidden": 16, "net.critic_blocks": 1,
-        "rep.zs_dim": 8, "rep.za_dim": 8, "rep.zsa_dim": 8, "rep.hidden": 16,
-        "rep.batch_size": 16, "rep.update_every": 50,
-    },
-}
-
-
 def _leaf_index() -> dict[str, list[str]]:
     idx: dict[str, list[str]] = {}
     for key in FIELDS:
@@ -501,9 +320,6 @@ def resolve_key(key: str) -> str:
     raise ValueError(f"unknown config field {key!r}.{hint} Run `python -m roser_lib presets --fields` for all fields.")
 
 
-_TRUE, _FALSE = ("true", "1", "yes", "on"), ("false", "0", "no", "off")
-
-
 def coerce(key: str, value: Any) -> Any:
     """Convert ``value`` (a CLI string, a JSON value, a Python value) to field ``key``'s type.
 
@@ -512,38 +328,7 @@ def coerce(key: str, value: Any) -> Any:
     into a tuple field a tuple. Anything that does not fit raises a ValueError naming the field,
     the value and the expected type (``agent.batch_size='abc': expected int``).
     """
-    spec = FIELDS[resolve_key(key)]
-    base, what = spec.base, f"{spec.key}={value!r}: expected {spec.type_name}"
-    if isinstance(value, str) and base is not str:
-        low = value.strip().lower()
-        if low in ("none", "null"):
-            if not spec.allows_none:
-                raise ValueError(what)
-            return None
-        if base is bool:
-            if low not in _TRUE + _FALSE:
-                raise ValueError(f"{what} (true or false)")
-            return low in _TRUE
-        if typing.get_origin(base) is tuple:
-            parts = [p for p in value.strip().strip("()[]").split(",") if p.strip()]
-            try:
-                value = tuple(float(p) for p in parts)
-            except ValueError:
-                raise ValueError(f"{what} such as 0.9,0.999") from None
-        else:
-            try:
-                value = float(value)
-            except ValueError:
-                raise ValueError(what) from None
-    if base is int and isinstance(value, float):
-        if not value.is_integer():
-            raise ValueError(f"{what}, got the non-integer {value!r}")
-        return int(value)
-    if base is float and _is_real(value):
-        return float(value)
-    if typing.get_origin(base) is tuple and isinstance(value, (list, tuple)):
-        return tuple(float(v) if _is_real(v) else v for v in value)
-    return value
+    return parse_value(FIELDS[resolve_key(key)], value)
 
 
 def with_overrides(cfg: Config, overrides: dict[str, Any]) -> Config:
@@ -568,26 +353,3 @@ def with_overrides(cfg: Config, overrides: dict[str, Any]) -> Config:
     for sec, values in by_section.items():
         sections[sec] = replace(sections[sec], **values)
     return validate(Config(**sections))
-
-
-def preset(name: str, scale: str = "demo", env: str | None = None, seed: int | None = None, **overrides: Any) -> Config:
-    """The config of the paper's variant ``name`` (or an alias of it) at ``scale``.
-
-    ``env`` and ``seed`` are the same as the overrides ``run.env`` and ``run.seed``; giving one
-    field two different values is an error.
-
-    >>> cfg = preset("roser", "smoke", env="gym:Pendulum-v1", seed=1, total_agent_steps=500)
-    """
-    name = canonical_preset(name)
-    if scale not in SCALES:
-        raise ValueError(f"unknown scale {scale!r}; valid choices: {', '.join(SCALES)}")
-    base = with_overrides(Config(), {**SCALE_OVERRIDES[scale], **PRESETS[name], "run.exp_name": name})
-    given = dict(overrides)
-    for key, value in (("run.env", env), ("run.seed", seed)):
-        if value is None:
-            continue
-        for raw, other in overrides.items():
-            if resolve_key(raw) == key and coerce(key, other) != coerce(key, value):
-                raise ValueError(f"{key} is given twice: {key.split('.')[1]}={value!r} and {raw}={other!r}")
-        given[key] = value
-    return with_overrides(base, given)

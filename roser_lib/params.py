@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import pandas as pd
 
-from .config import Config, preset
+from .config import Config
+from .presets import preset
 
 
 def _linear(i: int, o: int) -> int:

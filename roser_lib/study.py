@@ -33,7 +33,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from .config import Config, canonical_preset, preset
+from .config import Config
+from .presets import canonical_preset, preset
 from .provenance import REPO_ROOT, atomic_write_text, default_runs_root, manifest, write_json
 from .trainer import LOG_COLUMNS, load_run
 
@@ -121,7 +122,7 @@ class Study:
 
     @property
     def config_overrides(self) -> dict:
-        """What :func:`roser_lib.config.preset` needs besides preset, scale, env and seed."""
+        """What :func:`roser_lib.presets.preset` needs besides preset, scale, env and seed."""
         return {**self.overrides, **({"run.total_agent_steps": self.steps} if self.steps is not None else {})}
 
     def config(self, preset_name: str, env: str, seed: int) -> Config:

@@ -330,3 +330,14 @@ def test_parallel_execution_keys_match_the_builds_reader(tmp_path):
                                              add_source_map=True, path=str(path))
         assert cache.create_hashed_notebook(ours)[1] == cache.create_hashed_notebook(builds)[1], chapter
         assert sum(c.cell_type == "code" for c in ours.cells) > 3
+
+
+def test_api_page_lists_and_documents_every_module():
+    """A module split off another (config -> presets, fieldspec) must reach the API page too."""
+    text = (ROOT / "book" / "api.md").read_text(encoding="utf-8")
+    modules = sorted({f"roser_lib.{p.stem}" for p in (ROOT / "roser_lib").glob("*.py") if not p.stem.startswith("__")}
+                     | {f"roser_lib.{p.parent.name}" for p in (ROOT / "roser_lib").glob("*/__init__.py")})
+    summary = set(re.findall(r"^   (roser_lib\.\w+)$", text, flags=re.M))
+    documented = set(re.findall(r"^\.\. automodule:: (roser_lib\.\w+)$", text, flags=re.M))
+    assert not set(modules) - summary, f"modules missing from the autosummary of book/api.md: {set(modules) - summary}"
+    assert not set(modules) - documented, f"modules without an automodule in book/api.md: {set(modules) - documented}"
