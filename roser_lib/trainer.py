@@ -7,7 +7,8 @@ writes its folder (``config.json`` with ``run.seed = s``, ``log.csv`` with its o
 ``manifest.json``), so the sweep, the reports and the chapters cannot tell the difference.
 ``seeds=None`` is one run of ``cfg.run.seed`` written to ``out_dir`` itself, through the same code
 with K = 1. A K-seed run equals K single runs of the same seeds (on CPU, to float rounding:
-``tests/test_vectorised.py``).
+``tests/test_vectorised.py``). Each seed's state and folder files are ``roser_lib.run_seeds``, the
+evaluation ``roser_lib.evaluation``; this module is the loop, its checkpoints and reading runs back.
 
 Numbered details (the book's implementation-details boxes cite these):
 
@@ -40,7 +41,7 @@ import os
 import random
 import time
 from contextlib import ExitStack
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -51,12 +52,15 @@ from tqdm.auto import tqdm
 from .agent import Agent, check_seeds, resolve_device
 from .config import Config, validate
 from .envs import discount_heuristic, episode_agent_steps, make_env
+# evaluate and LOG_COLUMNS are re-exported: chapters, exercises and tests import them from here
+from .evaluation import evaluate, evaluate_members  # noqa: F401
 from .locks import RunLock
 from .policy import load_agent, save_agent
-from .provenance import atomic_write_text, manifest, write_json
 from . import rundir
-from .rundir import (AGENT, LOG_COLUMNS, LogFile, RunFolderError, check_finished, prepare_run_folder,
+from .rundir import (AGENT, LOG_COLUMNS, RunFolderError, check_finished, prepare_run_folder,  # noqa: F401
                      read_config, read_json, read_log, write_failed)
+from .run_seeds import (LogRows, SeedState, close_logs, open_logs, run_folders, seed_config, write_configs,
+                        write_logs, write_manifests)
 from .safety import CheckpointClock, DivergedError, Interrupted, StopSignals, check_finite, check_finite_array
 
 CHECKPOINT = "checkpoint.pt"
@@ -93,128 +97,6 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def evaluate_members(agent: Agent, envs: list, episodes: int, seed_bases: list[int]) -> list[dict[str, float]]:
-    """Deterministic evaluation of every seed on its own env, the K envs stepped together (one
-    batched forward pass per step); a seed whose episodes are done waits. Returns one dict per
-    seed: mean return and (where the task reports it) success rate."""
-    k = len(envs)
-    returns, successes = [[] for _ in range(k)], [[] for _ in range(k)]
-    episode, total, success = [0] * k, [0.0] * k, [None] * k
-    obs = [env.reset(seed=base)[0] for env, base in zip(envs, seed_bases)]
-    while any(e < episodes for e in episode):
-        actions = agent.act(np.stack(obs), deterministic=True)
-        for i, env in enumerate(envs):
-            if episode[i] >= episodes:
-                continue
-            obs[i], reward, terminated, truncated, info = env.step(actions[i])
-            total[i] += float(reward)
-            if "success" in info:
-                success[i] = bool(info["success"]) or bool(success[i])
-            if terminated or truncated:
-                returns[i].append(total[i])
-                if success[i] is not None:
-                    successes[i].append(float(success[i]))
-                episode[i] += 1
-                total[i], success[i] = 0.0, None
-                if episode[i] < episodes:
-                    obs[i], _ = env.reset(seed=seed_bases[i] + episode[i])
-    out = []
-    for r, s in zip(returns, successes):
-        result = {"eval_return": float(np.mean(r))}
-        if s:
-            result["eval_success"] = float(np.mean(s))
-        out.append(result)
-    return out
-
-
-def evaluate(agent: Agent, env, episodes: int, seed_base: int) -> dict[str, float]:
-    """Deterministic evaluation of a 1-seed agent: mean return and (where reported) success rate."""
-    return evaluate_members(agent, [env], episodes, [seed_base])[0]
-
-
-class _Logger:
-    def __init__(self, cfg: Config, rows: list | None = None):
-        self.prefix = (cfg.run.exp_name, cfg.run.env, cfg.run.seed)
-        self.rows = rows if rows is not None else []
-
-    def add(self, metric: str, env_step: int, agent_step: int, value) -> None:
-        self.rows.append((*self.prefix, metric, int(env_step), int(agent_step), float(value)))
-
-    def frame(self) -> pd.DataFrame:
-        return pd.DataFrame(self.rows, columns=LOG_COLUMNS)
-
-
-@dataclass
-class _Seed:
-    """Everything one seed of a (vectorised) run owns besides its agent member and buffer row."""
-
-    cfg: Config  # the config with run.seed = this seed
-    folder: Path | None
-    env: object
-    eval_env: object
-    rng: np.random.Generator
-    log: _Logger
-    env_steps: int = 0
-    ep_return: float = 0.0
-    obs: np.ndarray | None = None
-    logfile: LogFile | None = None  # log.csv, appended every log_every (rundir.LogFile)
-    written: int = 0  # rows of log.rows already in log.csv
-    tensorboard: object = None
-
-
-# ------------------------------------------------------------------ run folders (one per seed)
-def seed_config(cfg: Config, seed: int) -> Config:
-    """``cfg`` with ``run.seed = seed``: the config a seed's folder records."""
-    return replace(cfg, run=replace(cfg.run, seed=seed))
-
-
-def run_folders(out: Path | None, seeds: list[int], single: bool) -> list[Path | None]:
-    """Where each seed writes: ``out`` itself for a plain single run, ``out/seed{s}`` otherwise."""
-    if out is None:
-        return [None] * len(seeds)
-    return [out] if single else [out / f"seed{s}" for s in seeds]
-
-
-def write_configs(members: list[_Seed]) -> None:
-    for m in members:
-        if m.folder is not None:
-            m.folder.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(m.folder / "config.json", m.cfg.to_json() + "\n")
-
-
-def open_logs(members: list[_Seed]) -> None:
-    """Start each seed's log.csv with the rows it already has (none, or the checkpoint's on resume:
-    rows appended after that checkpoint are regenerated by the resumed run)."""
-    for m in members:
-        if m.folder is not None:
-            if m.cfg.run.tensorboard:
-                from .tensorboard_log import TensorBoardLog
-
-                m.tensorboard = TensorBoardLog(m.folder / "tensorboard")
-            m.logfile = LogFile(m.folder / "log.csv", m.log.rows, on_append=m.tensorboard)
-            m.written = len(m.log.rows)
-
-
-def write_logs(members: list[_Seed]) -> None:
-    """Append every seed's new rows to its log.csv (each append atomic), and to TensorBoard."""
-    for m in members:
-        if m.logfile is not None:
-            m.logfile.append(m.log.rows[m.written:])
-            m.written = len(m.log.rows)
-
-
-def close_logs(members: list[_Seed]) -> None:
-    for m in members:
-        if m.tensorboard is not None:
-            m.tensorboard.close()
-
-
-def write_manifests(members: list[_Seed], **common) -> None:
-    for m in members:
-        if m.folder is not None:
-            write_json(m.folder / "manifest.json", manifest(config_hash=m.cfg.hash(), env_steps=m.env_steps, **common))
-
-
 # ------------------------------------------------------------------ checkpoints
 def load_checkpoint(path: Path, configs: list[Config], seeds: list[int]) -> dict:
     """Read a trainer checkpoint with :func:`roser_lib.rundir.load_checkpoint` (CPU,
@@ -235,7 +117,7 @@ def load_checkpoint(path: Path, configs: list[Config], seeds: list[int]) -> dict
     return ckpt
 
 
-def step_envs(members: list[_Seed], action: np.ndarray, t: int, seeds: list[int]) -> list[tuple]:
+def step_envs(members: list[SeedState], action: np.ndarray, t: int, seeds: list[int]) -> list[tuple]:
     """One step of every seed's env; a simulator that gives up (dm_control's PhysicsError on
     unstable dynamics) is a divergence of that seed, not a traceback."""
     out = []
@@ -340,9 +222,9 @@ def _train(config: Config, out_dir: Path | None, resume: bool, progress: bool, s
         torch.set_num_threads(cfg.run.cpu_threads)
     seed_everything(seeds[0])
     configs = [seed_config(cfg, s) for s in seeds]
-    members = [_Seed(c, folder, make_env(cfg.run.env, c.run.seed, action_repeat=cfg.run.action_repeat),
+    members = [SeedState(c, folder, make_env(cfg.run.env, c.run.seed, action_repeat=cfg.run.action_repeat),
                      make_env(cfg.run.env, c.run.seed + 10_000, action_repeat=cfg.run.action_repeat),
-                     np.random.default_rng(c.run.seed), _Logger(c))
+                     np.random.default_rng(c.run.seed), LogRows(c))
                for c, folder in zip(configs, run_folders(out, seeds, single))]
     env0 = members[0].env
     obs_dim, act_dim = env0.observation_space.shape[0], env0.action_space.shape[0]
@@ -362,7 +244,7 @@ def _train(config: Config, out_dir: Path | None, resume: bool, progress: bool, s
         for m, saved in zip(members, ckpt["members"]):
             m.rng.bit_generator.state = saved["rng"]
             m.env_steps = saved["env_steps"]
-            m.log = _Logger(m.cfg, rows=[tuple(r) for r in saved["log_rows"]])
+            m.log = LogRows(m.cfg, rows=[tuple(r) for r in saved["log_rows"]])
         t, eval_index, last_ckpt = ckpt["t"], ckpt["eval_index"], ckpt["t"]
         metrics = {name: v.to(device) for name, v in ckpt["metrics"].items()}  # latest values, first-seen order
         prior_wall, prior_cpu = ckpt["elapsed_wall_s"], ckpt["elapsed_cpu_s"]
