@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from roser_lib import findings, paper, plots, reference, stats
+from roser_lib import findings, findings_figures, paper, plots, reference, stats
 
 SCORE_LABEL = "best evaluation return during training / 1000"
 RERUN = ("python -m roser_lib sweep studies/{name}.toml", "python -m roser_lib report {name}")
@@ -361,7 +361,7 @@ def performance_profiles(name: str = "cpu-dmc", root=None, reps=None, seed: int 
         return Shown({"awaits": _awaits_figure(g, "Performance profiles: the cells they need")},
                      text + "No variant has all its cells yet, so no profile is drawn.",
                      awaiting=_awaiting(g))
-    fig = findings.profiles_figure(arrays, data.reps, data.seed)
+    fig = findings_figures.profiles_figure(arrays, data.reps, data.seed)
     plt.close(fig)
     return Shown({"profiles": fig}, text + f"Profiles drawn for {', '.join(arrays)}.",
                  dict(n_variants=len(arrays)), _awaiting(g))
@@ -373,14 +373,14 @@ def interaction_matrix(name: str = "cpu-dmc", root=None, reps=None, seed: int = 
     data, g = load(name, root, reps, seed), grid_status(name, root)
     table, _ = _tables(data)
     figs, parts = {}, []
-    corners = findings.corners_figure(_complete_arrays(data, g), table, data.reps, data.seed)
+    corners = findings_figures.corners_figure(_complete_arrays(data, g), table, data.reps, data.seed)
     face = g[g["preset"].isin(["sac", "sac+os", "sac+r", "sac+os+r"])]
     if corners is not None:
         figs["os_r_corners"] = corners
     else:
         figs["os_r_awaits"] = _awaits_figure(face, "The OS x R corners: the cells they need")
         parts.append(_partial_text("The OS x R face", face))
-    matrix = findings.findings_matrix_figure(table)
+    matrix = findings_figures.findings_matrix_figure(table)
     n = int(np.isfinite(table["estimate"].astype(float)).sum())
     if matrix is not None:
         figs["findings_matrix"] = matrix
@@ -405,7 +405,7 @@ def sign_map(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> Show
     if not shown:
         return Shown({"awaits": _awaits_figure(g, "Per-task sign map: the cells it needs")}, text,
                      dict(n_findings=0), _awaiting(g))
-    fig = findings.sign_map_figure(per_task, data.design["envs"])
+    fig = findings_figures.sign_map_figure(per_task, data.design["envs"])
     plt.close(fig)
     return Shown({"sign_map": fig}, text, dict(n_findings=len(shown)), _awaiting(g))
 
