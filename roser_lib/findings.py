@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from roser_lib import paper, reference, stats, synergy
+from roser_lib import paper, reference, results_table, stats, synergy
 
 SCOPES = ("all", "locomotion", "manipulation")
 SCORES = {"max": "maximum evaluation return during training / 1000 (the paper's protocol)",
@@ -102,7 +102,7 @@ def scope_envs(design: dict, scope: str) -> list[str]:
 
 def run_scores(results: pd.DataFrame) -> pd.DataFrame:
     """One row per run: ``max`` (best evaluation) and ``final`` (last evaluation), both / 1000."""
-    stats._need_columns(results, stats.LONG_COLUMNS, "results table")
+    results_table.need_columns(results, results_table.LONG_COLUMNS, "results table")
     ev = results[results["metric"] == METRIC]
     if ev.empty:
         raise ValueError(f"no {METRIC!r} rows; metrics present: {sorted(results['metric'].unique())}")
