@@ -281,12 +281,21 @@ def _study_paths() -> dict[str, Path]:
     return {p.parent.name: p for p in sorted(runs.glob("*/results.csv"))} if runs.is_dir() else {}
 
 
+def _study_methods(path: Path) -> list[str]:
+    """The method (preset) names of a study's ``results.csv``."""
+    return sorted(pd.read_csv(path, usecols=["exp_name"])["exp_name"].unique())
+
+
+def _makes_interaction_table(methods) -> bool:
+    """SAC and at least two single-component methods: the least an interaction table needs."""
+    return len(_study_singles(methods)) >= 2
+
+
 def interaction_sources() -> list[str]:
     """``"paper"`` plus every study under ``data/runs/`` whose ``results.csv`` has SAC and at least
     two single-component methods, the least an interaction table needs; a study still running its
     grid joins the list when its cells land."""
-    ready = [name for name, path in _study_paths().items()
-             if len(_study_singles(pd.read_csv(path, usecols=["exp_name"])["exp_name"].unique())) >= 2]
+    ready = [name for name, path in _study_paths().items() if _makes_interaction_table(_study_methods(path))]
     return ["paper", *ready]
 
 
@@ -298,8 +307,8 @@ def _scores(source: str) -> tuple[dict, list[str], str]:
     paths = _study_paths()
     if source not in paths:
         raise ValueError(f"unknown source {source!r}; valid: {interaction_sources()}")
-    if source not in interaction_sources():
-        methods = sorted(pd.read_csv(paths[source], usecols=["exp_name"])["exp_name"].unique())
+    methods = _study_methods(paths[source])
+    if not _makes_interaction_table(methods):
         raise ValueError(f"study {source!r} has methods {methods}: an interaction table needs SAC and >= 2 "
                          f"single-component methods (SAC+OS, SAC+R, SAC+ER); ready sources: {interaction_sources()}")
     from . import stats
