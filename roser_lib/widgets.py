@@ -272,7 +272,7 @@ def rsnorm_explorer():
 # ------------------------------------------------------------------------- interactions
 def _study_singles(methods) -> list[str]:
     """The single components a set of method names covers (``SAC+OS`` -> ``OS``), if SAC is there."""
-    lat = synergy.lattice(dict.fromkeys(plots.PRESET_NAMES.get(m, m) for m in methods))
+    lat = synergy.lattice(dict.fromkeys(plots.display_name(m) for m in methods))
     return sorted(c for corner in lat if len(corner) == 1 for c in corner) if frozenset() in lat else []
 
 
@@ -281,12 +281,21 @@ def _study_paths() -> dict[str, Path]:
     return {p.parent.name: p for p in sorted(runs.glob("*/results.csv"))} if runs.is_dir() else {}
 
 
+def _study_methods(path: Path) -> list[str]:
+    """The method (preset) names of a study's ``results.csv``."""
+    return sorted(pd.read_csv(path, usecols=["exp_name"])["exp_name"].unique())
+
+
+def _makes_interaction_table(methods) -> bool:
+    """SAC and at least two single-component methods: the least an interaction table needs."""
+    return len(_study_singles(methods)) >= 2
+
+
 def interaction_sources() -> list[str]:
     """``"paper"`` plus every study under ``data/runs/`` whose ``results.csv`` has SAC and at least
     two single-component methods, the least an interaction table needs; a study still running its
     grid joins the list when its cells land."""
-    ready = [name for name, path in _study_paths().items()
-             if len(_study_singles(pd.read_csv(path, usecols=["exp_name"])["exp_name"].unique())) >= 2]
+    ready = [name for name, path in _study_paths().items() if _makes_interaction_table(_study_methods(path))]
     return ["paper", *ready]
 
 
@@ -298,15 +307,15 @@ def _scores(source: str) -> tuple[dict, list[str], str]:
     paths = _study_paths()
     if source not in paths:
         raise ValueError(f"unknown source {source!r}; valid: {interaction_sources()}")
-    if source not in interaction_sources():
-        methods = sorted(pd.read_csv(paths[source], usecols=["exp_name"])["exp_name"].unique())
+    methods = _study_methods(paths[source])
+    if not _makes_interaction_table(methods):
         raise ValueError(f"study {source!r} has methods {methods}: an interaction table needs SAC and >= 2 "
                          f"single-component methods (SAC+OS, SAC+R, SAC+ER); ready sources: {interaction_sources()}")
     from . import stats
     results = pd.read_csv(paths[source])
     envs = list(dict.fromkeys(results["env_name"]))
     raw, envs = stats.score_matrix(results, stats.normaliser_table({e: 1.0 for e in envs}), envs=envs)
-    scores = {plots.PRESET_NAMES.get(m, m): v for m, v in raw.items()}
+    scores = {plots.display_name(m): v for m, v in raw.items()}
     return scores, envs, f"final eval_return (study {source}, mean over seeds)"
 
 
