@@ -20,11 +20,13 @@ Scales:
   Every preset gets the same scale changes, so the components, the thing the book compares, are
   exactly the paper's.
 * ``fidelity``: ``demo`` with the networks and batches widened to 256 (actor, critic, encoder
-  hidden, zs and zsa 256, za 128, batch 256 for the RL and the encoder updates): the candidate
-  scale of the cpu-dmc study, chosen by SAC fidelity rather than by whether components help (issue
-  9: at demo width our SAC ends far below published SACs on walker-walk; the pilot compares this
-  scale's SAC at 100k env steps with the published range, ``bench/sac_fidelity.py``,
-  ``data/runs/cpu-dmc/README.md``). Sizes only; budgets and learning rates are demo's.
+  hidden, zs and zsa 256, za 128, batch 256 for the RL and the encoder updates): the scale of the
+  cpu-dmc study, chosen by SAC fidelity rather than by whether components help (issue 9). It is
+  the smallest width tested at which our SAC's 5-seed mean at 100k env steps on walker-walk lies
+  inside the published range: width 64 (``demo``; 2 seeds, when issue 9 was filed) and width 128
+  (``studies/pilot-w128.toml``, 5 seeds) end below it; cheetah-run's 5-seed cell at 256 is still to come (``bench/sac_fidelity.py``,
+  ``data/runs/cpu-dmc/README.md``, "Pilot and scale"). Sizes only; budgets and learning rates are
+  demo's.
 * ``smoke``: seconds; numbers are meaningless. Used by tests, CI and nbval.
 """
 from __future__ import annotations
