@@ -48,11 +48,11 @@ def measure(study, name: str, env: str, warmup: int, steps: int, seeds: list[int
 
 
 def cell_cpu_time(study_dir: Path, exp_name: str, env: str) -> float | None:
-    """A finished cell's recorded CPU seconds (sum over its seeds' manifests), or None."""
-    from roser_lib.study import safe_name
+    """A finished cell's recorded CPU seconds (its processes' sum: vectorised seeds share one), or None."""
+    from roser_lib.study import process_total, safe_name
     cell = study_dir / "cells" / safe_name(exp_name) / safe_name(env)
     mans = sorted(cell.glob("seed*/manifest.json"))
-    return sum(json.loads(m.read_text()).get("cpu_time_s") or 0.0 for m in mans) if mans else None
+    return process_total([json.loads(m.read_text()) for m in mans], "cpu_time_s") if mans else None
 
 
 def main() -> None:

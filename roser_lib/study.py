@@ -287,19 +287,32 @@ def _cell_entry(cell: Cell, study_dir: Path, status: str, seed_manifests: list[d
         return entry
     record_path = cell.dir(study_dir) / "cell.json"
     record = read_json(record_path) if record_path.exists() else {}
-    seed_wall = sum(m.get("wall_time_s") or 0.0 for m in seed_manifests)
     entry.update({
         "git_commit": _one([m.get("git_commit") for m in seed_manifests]),
         "versions": _one([m.get("versions") for m in seed_manifests]),
         "hardware": _one([m.get("hardware") for m in seed_manifests]),
         "device": _one([m.get("device") for m in seed_manifests]),
         "config_hashes": {str(s): m.get("config_hash") for s, m in zip(cell.seeds, seed_manifests)},
-        # the cell runner's own clock when it trained every seed itself, else the seeds' sum
-        "wall_time_s": record.get("wall_time_s") if record.get("trained_seeds") == cell.seeds else seed_wall,
-        "cpu_time_s": sum(m.get("cpu_time_s") or 0.0 for m in seed_manifests),
+        # the cell runner's own clock when it trained every seed itself, else its processes' sum
+        "wall_time_s": (record.get("wall_time_s") if record.get("trained_seeds") == cell.seeds
+                        else process_total(seed_manifests, "wall_time_s")),
+        "cpu_time_s": process_total(seed_manifests, "cpu_time_s"),
         "finished": max(m.get("created", "") for m in seed_manifests),
     })
     return entry
+
+
+def process_total(seed_manifests: list[dict], key: str) -> float:
+    """Sum of ``key`` (``cpu_time_s``, ``wall_time_s``) over the processes that trained these seeds.
+
+    Seeds trained together in one process (``vectorised_seeds`` in each manifest) all record that
+    process's time, so each such group counts once; a seed trained alone counts for itself.
+    """
+    per_process: dict = {}
+    for i, m in enumerate(seed_manifests):
+        group = tuple(m.get("vectorised_seeds") or ()) or ("alone", i)
+        per_process[group] = max(per_process.get(group, 0.0), m.get(key) or 0.0)
+    return sum(per_process.values())
 
 
 def collect(study: Study, study_dir: Path, command: str, collection_command: str | None = None) -> dict:

@@ -15,7 +15,7 @@ import pytest
 
 from roser_lib.config import preset
 from roser_lib.provenance import REPO_ROOT
-from roser_lib.study import Study, collect, load_study, safe_name, seed_state
+from roser_lib.study import Study, collect, load_study, process_total, safe_name, seed_state
 from roser_lib.trainer import LOG_COLUMNS, load_run
 
 RUNS = REPO_ROOT / "data" / "runs"
@@ -42,6 +42,9 @@ def check_study(study_dir: Path) -> dict:
         if cell["status"] != "done":
             continue
         assert {"git_commit", "versions", "hardware", "wall_time_s"} <= set(cell)
+        seed_mans = [json.loads((cell_dir / f"seed{s}" / "manifest.json").read_text()) for s in cell["seeds"]]
+        assert cell["cpu_time_s"] == pytest.approx(process_total(seed_mans, "cpu_time_s")), \
+            f"{cell_dir}: cpu_time_s counts a process more than once; re-collect: {man['command']} --collect-only"
         for seed in cell["seeds"]:
             expected = preset(cell["preset"], man["scale"], env=cell["env"], seed=seed, **man["overrides"])
             run_dir = cell_dir / f"seed{seed}"
@@ -60,6 +63,14 @@ def check_study(study_dir: Path) -> dict:
     assert len(added) == len(set(added)), "a cell was added by two collections"
     assert {f"{c['exp_name']}|{c['env']}" for c in man["cells"] if c["status"] == "done"} <= set(added)
     return man
+
+
+def test_a_process_that_trained_several_seeds_counts_once():
+    together = [{"vectorised_seeds": [0, 1, 2], "cpu_time_s": 100.0, "wall_time_s": 120.0} for _ in range(3)]
+    alone = [{"vectorised_seeds": [3], "cpu_time_s": 40.0}, {"cpu_time_s": 30.0}, {"cpu_time_s": 30.0}]
+    assert process_total(together, "cpu_time_s") == 100.0 and process_total(together, "wall_time_s") == 120.0
+    assert process_total(alone, "cpu_time_s") == 100.0  # three processes, one seed each
+    assert process_total(together + alone, "cpu_time_s") == 200.0
 
 
 def test_there_is_a_study():
