@@ -7,7 +7,9 @@ the study's first env), ``--warmup`` random steps then ``--steps`` learning step
 evaluation; the learning phase's CPU seconds per agent step come from the run's own log
 (``cpu_seconds`` rows), as in ``bench/seeds.py``. A cell's estimate is that rate times the study's
 learning steps (``steps`` minus the preset's ``agent.warmup_steps``); warm-up and evaluation are
-left out (a few percent: evaluation is acting only). ``--measure-seeds N`` measures N seeds and
+left out, and they are not small: evaluation acts as many steps as training at the study's
+settings (10 episodes every 5k agent steps), so ``--calibrate`` (below) shows a finished cell's
+true cost over the estimate. ``--measure-seeds N`` measures N seeds and
 scales by seeds/N, giving no credit for vectorisation (an upper bound: at this width the update is
 compute-bound, so the credit is small; ``bench/seeds.py`` measures it at demo width). ``--calibrate DIR`` divides a finished cell's
 recorded ``cpu_time_s`` (its seeds' manifests) by its estimate, so the table can say how far the
