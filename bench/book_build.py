@@ -54,9 +54,9 @@ def time_target(target: str) -> dict:
            "cpu_share": cpu / wall, "cpu_count": os.cpu_count(),
            "execute_phase_s": marks["html"] - marks["execute"] if {"execute", "html"} <= set(marks) else None,
            "html_phase_s": wall - marks["html"] if "html" in marks else None,
-           "load_start": load0, "load_end": os.getloadavg()[0], "within_budget": None,
+           "load_start": load0, "load_end": os.getloadavg()[0],
+           "within_budget": proc.returncode == 0 and wall <= BUDGET_S,
            "git_commit": loaded_commit(), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-    row["within_budget"] = row["ok"] and wall <= BUDGET_S
     if not row["ok"]:
         row["error_tail"] = tail
     return row

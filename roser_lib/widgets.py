@@ -270,8 +270,9 @@ def rsnorm_explorer():
 
 
 # ------------------------------------------------------------------------- interactions
-def _study_singles(methods) -> list[str]:
-    """The single components a set of method names covers (``SAC+OS`` -> ``OS``), if SAC is there."""
+def _single_components(methods) -> list[str]:
+    """The single components a set of method (or preset) names covers (``SAC+OS`` -> ``OS``), if
+    SAC is there; none without it, since every gain is measured from SAC."""
     lat = synergy.lattice(dict.fromkeys(plots.display_name(m) for m in methods))
     return sorted(c for corner in lat if len(corner) == 1 for c in corner) if frozenset() in lat else []
 
@@ -288,7 +289,7 @@ def _study_methods(path: Path) -> list[str]:
 
 def _makes_interaction_table(methods) -> bool:
     """SAC and at least two single-component methods: the least an interaction table needs."""
-    return len(_study_singles(methods)) >= 2
+    return len(_single_components(methods)) >= 2
 
 
 def interaction_sources() -> list[str]:
@@ -328,8 +329,7 @@ def interaction_table(source: str = "paper") -> pd.DataFrame:
     sum; > 0: the components help each other), all from ``synergy.task_contrast`` on the lattice
     of the source's methods."""
     scores, tasks, _ = _scores(source)
-    lat = synergy.lattice(scores)
-    singles = sorted(c for corner in lat if len(corner) == 1 for c in corner)
+    singles = _single_components(scores)
     if len(singles) < 2:
         raise ValueError(f"{source} needs >= 2 single-component methods (SAC+OS, ...); has {singles}")
     gain = lambda corner: synergy.task_contrast(scores, {corner: 1, frozenset(): -1}, tasks)["value"]
