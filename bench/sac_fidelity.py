@@ -16,7 +16,8 @@ e.g. the width-256 candidate::
         --set run.eval_every=5000 --set run.eval_episodes=10 --out bench/results/pilot_w256
 
 This script only reads finished runs (a folder without ``manifest.json`` is listed as unfinished,
-never counted), applies the decision rule per candidate (:func:`verdicts`) and writes
+never counted), applies the decision rule per candidate (``roser_lib.fidelity.verdicts``, the rule chapter 1
+shows on the study's own cells) and writes
 ``bench/results/sac_fidelity.json`` and ``.md``::
 
     python bench/sac_fidelity.py --candidate w256=bench/results/pilot_w256
@@ -28,15 +29,13 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from bench_common import md_table
+from roser_lib import fidelity
 from roser_lib.provenance import atomic_write_text, manifest, write_json
-from roser_lib.reference import TASK_CATEGORY, published_range, task_name
+from roser_lib.reference import TASK_CATEGORY, task_name
 from roser_lib.trainer import load_run
 
 HERE = Path(__file__).resolve().parent
-ENV_STEP = 100_000
 
 
 def score_at(log, env_step: int) -> float | None:
@@ -62,38 +61,13 @@ def candidate_rows(name: str, root: Path, env_step: int) -> tuple[list[dict], li
 
 
 def summarise(rows: list[dict], env_step: int) -> list[dict]:
+    """Per candidate and task: the seed mean against the published range (``fidelity.compare``)."""
     out = []
     for (cand, env) in sorted({(r["candidate"], r["env"]) for r in rows}):
         scores = [r["score"] for r in rows if r["candidate"] == cand and r["env"] == env
                   and r["score"] is not None]
-        ref = published_range(env, env_step)
-        mean = float(np.mean(scores)) if scores else float("nan")
-        out.append({"candidate": cand, "env": env, "category": TASK_CATEGORY.get(task_name(env), "?"),
-                    "seeds": len(scores), "mean": mean, "min": min(scores, default=float("nan")),
-                    "max": max(scores, default=float("nan")), "published_min": ref["min"],
-                    "published_mean": ref["mean"], "published_max": ref["max"],
-                    "inside": bool(scores) and ref["min"] <= mean <= ref["max"]})
-    return out
-
-
-def verdicts(summary: list[dict], locomotion: list[str], seeds: int) -> list[dict]:
-    """Per candidate, the decision rule: it *passes* when its mean over ``seeds`` seeds is inside
-    the published range on every locomotion task, *fails* when it is outside on one of them, and is
-    *undecided* while a task lacks its ``seeds`` seeds (fewer seeds are shown, never decide)."""
-    out = []
-    for cand in sorted({r["candidate"] for r in summary}):
-        row, decided = {"candidate": cand}, []
-        for env in locomotion:
-            r = next((r for r in summary if r["candidate"] == cand and r["env"] == env), None)
-            if r is None or r["seeds"] < seeds:
-                row[env] = f"{r['seeds'] if r else 0} of {seeds} seeds"
-                continue
-            where = "inside" if r["inside"] else "below" if r["mean"] < r["published_min"] else "above"
-            row[env] = where
-            decided.append(where == "inside")
-        row["verdict"] = ("fails" if not all(decided) else
-                          "passes" if len(decided) == len(locomotion) else "undecided")
-        out.append(row)
+        c = fidelity.compare(env, scores, env_step)
+        out.append({"candidate": cand, **{k: v for k, v in c.items() if k != "where"}})
     return out
 
 
@@ -101,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--candidate", action="append", required=True, metavar="NAME=DIR",
                    help="a candidate scale and the folder of its SAC runs (repeatable)")
-    p.add_argument("--env-step", type=int, default=ENV_STEP, help="the step compared (env steps)")
+    p.add_argument("--env-step", type=int, default=fidelity.ENV_STEP, help="the step compared (env steps)")
     p.add_argument("--json", type=Path, default=HERE / "results" / "sac_fidelity.json")
     p.add_argument("--study", type=Path, default=HERE.parent / "studies" / "cpu-dmc.toml",
                    help="its locomotion tasks and seed count are the rule's")
@@ -118,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         rows += r
         unfinished += u
     summary = summarise(rows, args.env_step)
-    decided = verdicts(summary, locomotion, len(study.seeds))
+    decided = fidelity.verdicts(summary, locomotion, len(study.seeds))
     command = "python bench/sac_fidelity.py " + " ".join(sys.argv[1:] if argv is None else argv)
     result = manifest(command=command, env_step=args.env_step, runs=rows, summary=summary,
                       verdicts=decided, study=str(args.study), unfinished=unfinished,
