@@ -7,13 +7,17 @@ the study's first env), ``--warmup`` random steps then ``--steps`` learning step
 evaluation; the learning phase's CPU seconds per agent step come from the run's own log
 (``cpu_seconds`` rows), as in ``bench/seeds.py``. A cell's estimate is that rate times the study's
 learning steps (``steps`` minus the preset's ``agent.warmup_steps``); warm-up and evaluation are
-left out, and they are not small: evaluation acts as many steps as training at the study's
-settings (10 episodes every 5k agent steps), so ``--calibrate`` (below) shows a finished cell's
-true cost over the estimate. ``--measure-seeds N`` measures N seeds and
+left out. ``--calibrate`` (below) shows a finished cell's true cost over the estimate and splits
+it, from the cell's own ``cpu_seconds`` log, into evaluation (``eval_share``: the excess of the log
+windows holding an evaluation over the median learning window, plus the final evaluation after the
+last log row) and learning (``learning_over_estimate``: the cell's mean learning window against
+the short measurement's rate, which shows how much slower the learning steps ran in the long run,
+e.g. beside other jobs on a shared machine). ``--measure-seeds N`` measures N seeds and
 scales by seeds/N, giving no credit for vectorisation (an upper bound: at this width the update is
 compute-bound, so the credit is small; ``bench/seeds.py`` measures it at demo width). ``--calibrate DIR`` divides a finished cell's
 recorded ``cpu_time_s`` (its seeds' manifests) by its estimate, so the table can say how far the
-short measurement is from a whole cell.
+short measurement is from a whole cell; ``--calibrate-only`` does that for the rows already in
+the JSON, measuring nothing (so a loaded machine does not replace an idle-machine measurement).
 
     MUJOCO_GL=disable TQDM_DISABLE=1 .venv/bin/python bench/study_budget.py studies/cpu-dmc.toml
     ... --presets sac roser --steps 300      # a part; the JSON keeps the other rows
@@ -57,6 +61,42 @@ def cell_cpu_time(study_dir: Path, exp_name: str, env: str) -> float | None:
     return process_total([json.loads(m.read_text()) for m in mans], "cpu_time_s") if mans else None
 
 
+def cell_split(study_dir: Path, exp_name: str, env: str, warmup: int) -> dict:
+    """A finished cell's CPU time split into evaluation and learning, from seed 0's log (in a
+    vectorised cell every seed logs the one process's ``cpu_seconds``) and its manifest."""
+    import pandas as pd
+    from roser_lib.study import safe_name
+    seed_dir = sorted((study_dir / "cells" / safe_name(exp_name) / safe_name(env)).glob("seed*"))[0]
+    log = pd.read_csv(seed_dir / "log.csv")
+    total = json.loads((seed_dir / "manifest.json").read_text())["cpu_time_s"]
+    cpu = log[log.metric == "cpu_seconds"].set_index("agent_step")["value"].sort_index()
+    ends = list(cpu.index[1:])
+    delta = cpu.diff().dropna()  # CPU seconds of each log window, indexed by the window's end
+    holding = set()  # an evaluation at step s runs in the window ending at s or the next: the larger
+    for s in sorted(log.loc[log.metric == "eval_return", "agent_step"].unique()):
+        near = [w for w in ends if w >= s][:2]
+        if near and s < cpu.index[-1]:
+            holding.add(max(near, key=lambda w: delta[w]))
+    learning = delta[[w for w, start in zip(ends, cpu.index[:-1]) if start >= warmup and w not in holding]]
+    base = float(learning.median())
+    eval_cpu = sum(float(delta[w]) - base for w in holding) + (total - float(cpu.iloc[-1]))
+    per_window = float(ends[1] - ends[0])
+    return {"eval_share": eval_cpu / total,
+            "learning_cpu_s_per_agent_step": float(learning.mean()) / per_window}
+
+
+def calibrate(r: dict, study, study_dir: Path) -> None:
+    """Add a finished cell's true cost to its row ``r`` (nothing when the cell is not in)."""
+    cfg = study.config(r["preset"], r["env"], study.seeds[0])
+    actual = cell_cpu_time(study_dir, cfg.run.exp_name, r["env"])
+    if actual:
+        split = cell_split(study_dir, cfg.run.exp_name, r["env"], cfg.agent.warmup_steps)
+        r.update(measured_cell_cpu_hours=actual / 3600,
+                 measured_over_estimate=actual / 3600 / r["cell_cpu_hours"],
+                 eval_share=split["eval_share"],
+                 learning_over_estimate=split["learning_cpu_s_per_agent_step"] / r["cpu_s_per_agent_step"])
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -69,6 +109,8 @@ def main() -> None:
                    help="measure with the study's first N seeds and scale by seeds/N (no vectorisation credit: "
                         "an upper bound); default all the study's seeds")
     p.add_argument("--calibrate", type=Path, default=None, help="a study folder holding finished cells")
+    p.add_argument("--calibrate-only", action="store_true",
+                   help="measure nothing: recalibrate the JSON's rows against --calibrate's finished cells")
     p.add_argument("--budget-cpu-hours", type=float, default=30.0)
     p.add_argument("--json", type=Path, default=None, help="default bench/results/study_budget_<study>.json")
     args = p.parse_args()
@@ -86,38 +128,51 @@ def main() -> None:
     presets = [n for n in (args.presets or study.presets) if n not in study.aliases()]
     load_start, started = os.getloadavg(), time.perf_counter()
     rows = []
-    for name in presets:
+    if args.calibrate_only:  # the rows as measured, with their own commits and dates
+        if not args.calibrate:
+            p.error("--calibrate-only needs --calibrate DIR")
+        rows = [dict(r) for r in previous.get("rows", []) if r["preset"] in presets]
+        for r in rows:
+            calibrate(r, study, args.calibrate)
+    for name in [] if args.calibrate_only else presets:
         r = measure(study, name, env, args.warmup, args.steps, list(study.seeds[:args.measure_seeds]))
         cfg = study.config(name, env, study.seeds[0])
         learning = cfg.run.total_agent_steps - cfg.agent.warmup_steps
         r["cell_cpu_hours"] = r["cpu_s_per_agent_step"] * learning / 3600
         if args.calibrate:
-            actual = cell_cpu_time(args.calibrate, cfg.run.exp_name, env)
-            if actual:
-                r["measured_cell_cpu_hours"] = actual / 3600
-                r["measured_over_estimate"] = actual / 3600 / r["cell_cpu_hours"]
+            calibrate(r, study, args.calibrate)
         rows.append(r)
         print(f"{name:14s} {r['cpu_s_per_agent_step'] * 1000:7.1f} CPU ms per agent step (all {len(study.seeds)} seeds), "
               f"cell {r['cell_cpu_hours']:.2f} CPU-h", flush=True)
-    rows = merge_rows(rows, previous, "rows", key=lambda r: r["preset"])
+    if args.calibrate_only:
+        done = {r["preset"] for r in rows}
+        rows += [r for r in previous.get("rows", []) if r["preset"] not in done]
+    else:
+        rows = merge_rows(rows, previous, "rows", key=lambda r: r["preset"])
     # rows are keyed by the study's own preset names (never an alias: those are skipped above)
     per_cell = {r["preset"]: r["cell_cpu_hours"] for r in rows}
     measured = [n for n in listed if n in per_cell]
     missing = [n for n in listed if n not in per_cell]
     grid = sum(per_cell[n] for n in measured) * len(study.envs)
-    result = manifest(command=command, settings={
-        "study": study.name, "scale": study.scale, "env": env, "warmup": args.warmup, "steps": args.steps,
-        "threads": 1, "budget_cpu_hours": args.budget_cpu_hours, "measure_seeds": args.measure_seeds},
-        load_average_start=load_start, load_average_end=os.getloadavg(),
+    settings = {"study": study.name, "scale": study.scale, "env": env, "warmup": args.warmup, "steps": args.steps,
+                "threads": 1, "budget_cpu_hours": args.budget_cpu_hours, "measure_seeds": args.measure_seeds}
+    load_end, measured_by = os.getloadavg(), command
+    if args.calibrate_only:  # nothing measured now: the measurement's own settings and load stand
+        settings, measured_by = previous["settings"], previous.get("measured_by", previous["command"])
+        load_start, load_end = previous["load_average_start"], previous["load_average_end"]
+    result = manifest(command=command, measured_by=measured_by, settings=settings,
+        load_average_start=load_start, load_average_end=load_end,
         bench_wall_s=time.perf_counter() - started, rows=rows, grid_cpu_hours=grid,
         grid_cells=len(study.envs) * len(measured), presets_not_measured=missing,
         fits_budget=grid <= args.budget_cpu_hours and not missing)
     write_json(json_path, result)
     table = md_table(rows, ["preset", "env", "measured_seeds", "study_seeds", "cpu_s_per_agent_step", "cell_cpu_hours",
-                            "measured_cell_cpu_hours", "measured_over_estimate", "git_commit"])
-    md = (f"# Study budget: {study.name} (bench/study_budget.py)\n\n`{command}`, scale {study.scale}, "
-          f"{args.warmup} warm-up + {args.steps} timed learning steps per variant on {env}, one thread, load "
-          f"average {load_start[0]:.1f} at the start.\n\n{table}\n\nGrid estimate: **{grid:.1f} CPU-hours** for "
+                            "measured_cell_cpu_hours", "measured_over_estimate", "eval_share",
+                            "learning_over_estimate", "git_commit"])
+    recal = f"; calibrated against finished cells by `{command}`" if args.calibrate_only else ""
+    md = (f"# Study budget: {study.name} (bench/study_budget.py)\n\n`{measured_by}`, scale {study.scale}, "
+          f"{settings['warmup']} warm-up + {settings['steps']} timed learning steps per variant on {settings['env']}, "
+          f"one thread, load average {load_start[0]:.1f} at the start{recal}.\n\n{table}\n\nGrid estimate: **{grid:.1f} CPU-hours** for "
           f"{len(study.envs)} envs x {len(measured)} variants (evaluation and warm-up left out)"
           + (f"; not measured: {', '.join(missing)}" if missing else "")
           + f". Budget: {args.budget_cpu_hours:g} CPU-hours.\n")

@@ -1,0 +1,46 @@
+"""bench/study_budget.py's calibration: a finished cell's CPU time split into evaluation and learning."""
+import json
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from study_budget import cell_split  # noqa: E402
+
+WARMUP, LOG, EVAL, STEPS = 2000, 500, 5000, 20_000
+
+
+def write_cell(root: Path, eval_cost: float, after_log: bool = True) -> float:
+    """A vectorised cell whose log windows cost 0.1 s in warm-up and 1 s while learning, and each
+    evaluation ``eval_cost`` more, in the window after its step (``after_log``) or the one ending
+    at it; the final evaluation comes after the last log row. Returns the cell's total CPU time."""
+    rows, cpu = [], 0.0
+    evals = list(range(EVAL, STEPS + 1, EVAL))
+    for step in range(LOG, STEPS + 1, LOG):
+        cpu += 0.1 if step <= WARMUP else 1.0
+        if any(step == s + LOG if after_log else step == s for s in evals if s < STEPS):
+            cpu += eval_cost
+        rows.append(dict(metric="cpu_seconds", agent_step=step, value=cpu))
+    rows += [dict(metric="eval_return", agent_step=s, value=1.0) for s in evals]
+    total = cpu + eval_cost  # the final evaluation
+    for seed in (0, 1):
+        d = root / "cells" / "sac" / "dmc_walker-walk" / f"seed{seed}"
+        d.mkdir(parents=True)
+        pd.DataFrame(rows).to_csv(d / "log.csv", index=False)
+        (d / "manifest.json").write_text(json.dumps({"cpu_time_s": total}))
+    return total
+
+
+@pytest.mark.parametrize("after_log", [True, False])
+def test_evaluation_and_learning_are_told_apart(tmp_path, after_log):
+    total = write_cell(tmp_path, eval_cost=5.0, after_log=after_log)
+    got = cell_split(tmp_path, "sac", "dmc:walker-walk", WARMUP)
+    assert got["eval_share"] == pytest.approx(5.0 * len(range(EVAL, STEPS + 1, EVAL)) / total)
+    assert got["learning_cpu_s_per_agent_step"] == pytest.approx(1.0 / LOG)
+
+
+def test_a_cell_without_evaluation_cost_has_no_eval_share(tmp_path):
+    write_cell(tmp_path, eval_cost=0.0)
+    assert cell_split(tmp_path, "sac", "dmc:walker-walk", WARMUP)["eval_share"] == pytest.approx(0.0, abs=1e-12)
