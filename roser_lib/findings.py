@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -346,10 +347,17 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_figures:
         from roser_lib.findings_figures import write_figures
         paths = write_figures(results, design, table, per_task, out / "figures", reps, args.seed)
-    info = dict(command="python -m roser_lib report cpu-dmc " + " ".join(argv or []),
-                results=str(results_path), study_file=design["file"], reps=reps, seed=args.seed,
-                rule="data/runs/cpu-dmc/README.md (pre-registered verdict rule)",
-                figures=[p.name for p in paths])
+    from roser_lib.provenance import manifest
+    given = sys.argv[2:] if argv is None else list(argv)  # `python -m roser_lib report cpu-dmc ...`
+    info = manifest(command="python -m roser_lib report cpu-dmc " + " ".join(given),
+                    results=str(results_path.relative_to(root) if results_path.is_relative_to(root)
+                                else results_path),
+                    study_file=str(Path(design["file"]).relative_to(root)
+                                   if Path(design["file"]).is_relative_to(root) else design["file"]),
+                    reps=reps, seed=args.seed, rows=len(table),
+                    verdicts=table.loc[table["primary"], ["finding", "verdict"]].to_dict("records"),
+                    rule="data/runs/cpu-dmc/README.md (pre-registered verdict rule)",
+                    figures=[p.name for p in paths])
     atomic_write_text(out / "findings_manifest.json", json.dumps(info, indent=2) + "\n")
     print(f"\nwrote {out / 'findings.csv'} ({len(table)} rows, {reps} bootstrap resamples)"
           + (f" and {len(paths)} figures in {out / 'figures'}" if paths else ""))

@@ -6,13 +6,15 @@ half-written cell is ever inside ``data/``. This copies each cell whose every se
 all values finite) into ``data/runs/<study>/cells/``: per seed ``config.json``, ``log.csv`` and
 ``manifest.json``, and the cell's ``cell.json`` (checkpoints and ``agent.pt`` stay behind). Each
 file is written atomically. Then the study is collected there (``results.csv``, ``manifest.json``),
-with the files' own commits and timings kept. Unfinished cells are listed and left alone.
+with the files' own commits and timings kept, and a committed ``findings.csv`` is recomputed.
+Unfinished cells are listed and left alone.
 
     .venv/bin/python scripts/publish_cells.py studies/cpu-dmc.toml --work runs/work
 """
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -45,7 +47,22 @@ def publish(study_file: str, work: Path, dest_root: Path) -> tuple[list[str], li
     if dest.exists():  # also after a hand correction of a published cell: the collection is rewritten
         collect(study, dest, command=regenerate_command(study),
                 collection_command=f"python scripts/publish_cells.py {study_file} --work {work}")
+        refresh_findings(study_file, dest)
     return copied, waiting
+
+
+def refresh_findings(study_file: str, study_dir: Path) -> None:
+    """Recompute a committed ``findings.csv`` from the new ``results.csv``, with the reps, seed and
+    figure choice its manifest records, so that findings never lag the cells they are made of
+    (``tests/test_run_data.py`` checks that they do not)."""
+    record = study_dir / "findings_manifest.json"
+    if not record.exists():
+        return
+    from roser_lib.findings import main as report
+    info = json.loads(record.read_text())
+    argv = ["--study-file", study_file, "--results", str(study_dir / "results.csv"), "--out", str(study_dir),
+            "--reps", str(info["reps"]), "--seed", str(info["seed"])]
+    report(argv + ([] if info.get("figures") else ["--no-figures"]))
 
 
 def main() -> int:

@@ -98,3 +98,23 @@ def test_a_partial_study_passes_and_collects_only_its_finished_cells(tmp_path):
     statuses = {c["exp_name"]: c["status"] for c in partial["cells"]}
     assert statuses[unfinished["exp_name"]] == "unfinished"
     assert unfinished["exp_name"] not in set(pd.read_csv(copy / "results.csv").exp_name)
+
+
+FINDINGS = sorted(p.parent for p in RUNS.glob("*/findings.csv"))
+
+
+@pytest.mark.parametrize("study", FINDINGS, ids=lambda p: p.name)
+def test_committed_findings_are_those_of_the_committed_results(study):
+    """A committed findings.csv is what ``report`` computes from the committed results.csv with the
+    reps and seed its manifest records: a cell published without re-running the report fails here."""
+    from roser_lib.findings import compute_findings, study_design
+    info = json.loads((study / "findings_manifest.json").read_text())
+    assert {"command", "git_commit", "versions", "hardware", "reps", "seed"} <= set(info)
+    committed = pd.read_csv(study / "findings.csv")
+    design = study_design(REPO_ROOT / info["study_file"])
+    fresh = compute_findings(pd.read_csv(study / "results.csv"), design, info["reps"], info["seed"])
+    stale = f"{study}/findings.csv is stale: rerun {info['command']}"
+    assert list(committed["verdict"]) == list(fresh["verdict"]), stale
+    for col in ("estimate", "ci_low", "ci_high", "final_estimate"):
+        pd.testing.assert_series_equal(committed[col].astype(float), fresh[col].astype(float), check_names=False,
+                                       rtol=1e-9, obj=stale)

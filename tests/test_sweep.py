@@ -292,3 +292,26 @@ def test_publishing_copies_finished_cells_only_and_collects_them(finished, tmp_p
     shutil.rmtree(dest)
     copied, waiting = publish_cells.publish(str(path), work, tmp_path / "data")
     assert copied == [] and waiting == ["sac on gym:Pendulum-v1"] and not dest.exists()
+
+
+def test_publishing_recomputes_committed_findings_in_the_destination_only(tmp_path):
+    import importlib.util
+    from roser_lib.provenance import REPO_ROOT
+    spec = importlib.util.spec_from_file_location("publish_cells", REPO_ROOT / "scripts" / "publish_cells.py")
+    publish_cells = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(publish_cells)
+    source = REPO_ROOT / "data" / "runs" / "cpu-dmc"
+    if not (source / "findings_manifest.json").exists():
+        pytest.skip("no committed findings for cpu-dmc")
+    dest = tmp_path / "cpu-dmc"
+    dest.mkdir()
+    for name in ("results.csv", "findings.csv", "findings_manifest.json"):
+        shutil.copy(source / name, dest / name)
+    before = (source / "findings.csv").read_bytes()
+    (dest / "findings.csv").write_text("stale\n")
+    publish_cells.refresh_findings(str(REPO_ROOT / "studies" / "cpu-dmc.toml"), dest)
+    fresh = pd.read_csv(dest / "findings.csv")
+    assert list(fresh["verdict"]) == list(pd.read_csv(source / "findings.csv")["verdict"])
+    assert (source / "findings.csv").read_bytes() == before  # the committed study is not touched
+    assert json.loads((dest / "findings_manifest.json").read_text())["reps"] == \
+        json.loads((source / "findings_manifest.json").read_text())["reps"]
