@@ -97,6 +97,37 @@ def calibrate(r: dict, study, study_dir: Path) -> None:
                  learning_over_estimate=split["learning_cpu_s_per_agent_step"] / r["cpu_s_per_agent_step"])
 
 
+def verdict_plan(per_cell: dict, study, study_dir: Path) -> list[dict]:  # study: read from its file
+    """The order in which the findings' primary verdicts become computable at least cost: greedily,
+    the finding whose still-missing cells (every task of its primary scope, all seeds) cost the
+    fewest estimated CPU-hours next, counting a cell two findings share once. ``per_cell``: the
+    estimate of one cell per preset (the table's ``cell_cpu_hours``, an idle-machine figure)."""
+    import pandas as pd
+    from roser_lib import findings
+    design = findings.study_design(study.source)
+    results = study_dir / "results.csv"
+    runs = findings.run_scores(pd.read_csv(results)) if results.exists() else pd.DataFrame(
+        columns=["exp_name", "env_name", "seed"])
+    have = set(zip(runs["exp_name"], runs["env_name"], runs["seed"]))
+
+    def missing(f) -> set:
+        return {(p, e) for p in f.weights for e in findings.scope_envs(design, f.primary_scope)
+                if any((p, e, s) not in have for s in design["seeds"])}
+
+    planned, plan, todo = set(), [], list(findings.FINDINGS)
+    while todo:
+        cost = {f.id: sum(per_cell.get(p, float("nan")) for p, _ in missing(f) - planned) for f in todo}
+        f = min(todo, key=lambda f: (cost[f.id], f.id))
+        new = sorted(missing(f) - planned)
+        planned |= set(new)
+        plan.append({"finding": f.id, "claim": f.claim, "scope": f.primary_scope,
+                     "cells_missing": len(missing(f)), "new_cells": "; ".join(f"{p}/{e}" for p, e in new) or "none",
+                     "cpu_hours_next": cost[f.id],
+                     "cpu_hours_cumulative": sum(per_cell.get(p, float("nan")) for p, _ in planned)})
+        todo.remove(f)
+    return plan
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -176,6 +207,14 @@ def main() -> None:
           f"{len(study.envs)} envs x {len(measured)} variants (evaluation and warm-up left out)"
           + (f"; not measured: {', '.join(missing)}" if missing else "")
           + f". Budget: {args.budget_cpu_hours:g} CPU-hours.\n")
+    if args.calibrate:
+        plan = verdict_plan(per_cell, study, args.calibrate)
+        result["verdict_plan"] = plan
+        write_json(json_path, result)
+        md += ("\n## The cheapest route to verdicts\n\nFrom the finished cells in "
+               f"`{args.calibrate}`: each finding's primary verdict, in the order that makes it computable at "
+               "the least estimated cost (the table's idle-machine `cell_cpu_hours`; a cell two findings share "
+               "is counted once).\n\n" + md_table(plan, list(plan[0])) + "\n")
     atomic_write_text(json_path.with_suffix(".md"), md)
     print(table)
     print(f"grid estimate {grid:.1f} CPU-hours; wrote {json_path} and {json_path.with_suffix('.md')}")

@@ -44,3 +44,17 @@ def test_evaluation_and_learning_are_told_apart(tmp_path, after_log):
 def test_a_cell_without_evaluation_cost_has_no_eval_share(tmp_path):
     write_cell(tmp_path, eval_cost=0.0)
     assert cell_split(tmp_path, "sac", "dmc:walker-walk", WARMUP)["eval_share"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_verdict_plan_counts_a_shared_cell_once(tmp_path):
+    from study_budget import verdict_plan
+    from roser_lib.provenance import REPO_ROOT
+    from roser_lib.study import load_study
+    study = load_study(REPO_ROOT / "studies" / "cpu-dmc.toml")
+    per_cell = {p: 1.0 for p in study.presets}
+    plan = verdict_plan(per_cell, study, tmp_path)  # no results: every cell missing
+    assert [r["finding"] for r in plan][:2] == [2, 1]  # 4 locomotion cells, then 8 minus the 2 sac ones shared
+    assert [r["cpu_hours_next"] for r in plan][:2] == [4.0, 6.0]
+    used = {p for p in study.presets if p != "sac+er"}  # sac+er enters no finding
+    assert plan[-1]["cpu_hours_cumulative"] == len(used) * len(study.envs)
+    assert sorted(r["finding"] for r in plan) == list(range(1, 8))
