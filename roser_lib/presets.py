@@ -22,11 +22,11 @@ Scales:
 * ``fidelity``: ``demo`` with the networks and batches widened to 256 (actor, critic, encoder
   hidden, zs and zsa 256, za 128, batch 256 for the RL and the encoder updates): the scale of the
   cpu-dmc study, chosen by SAC fidelity rather than by whether components help (issue 9). It is
-  the smallest width tested at which our SAC's 5-seed mean at 100k env steps on walker-walk lies
-  inside the published range: width 64 (``demo``; 2 seeds, when issue 9 was filed) and width 128
-  (``studies/pilot-w128.toml``, 5 seeds) end below it; cheetah-run's 5-seed cell at 256 is still to come (``bench/sac_fidelity.py``,
-  ``data/runs/cpu-dmc/README.md``, "Pilot and scale"). Sizes only; budgets and learning rates are
-  demo's.
+  the smallest width tested at which our SAC's 5-seed mean at 100k env steps lies inside the
+  published range on both locomotion tasks (walker-walk and cheetah-run): on walker-walk width 64
+  (``demo``; 2 seeds, when issue 9 was filed) and width 128 (``studies/pilot-w128.toml``, 5 seeds)
+  end below it (``roser_lib.fidelity``, ``bench/sac_fidelity.py``, ``data/runs/cpu-dmc/README.md``,
+  "Pilot and scale"). Sizes only; budgets and learning rates are demo's.
 * ``smoke``: seconds; numbers are meaningless. Used by tests, CI and nbval.
 """
 from __future__ import annotations
