@@ -89,7 +89,7 @@ def study_sac_check(name: str = "cpu-dmc", root=None, reps: int | None = None, s
         ci = stats.curve_intervals(ev, METRIC, reps=data.reps, seed=data.seed)
         plots.set_style()
         fig, axes = plt.subplots(1, len(done), figsize=(max(6.0, 4.2 * len(done)), 3.6),
-                                 squeeze=False, sharey=True)
+                                 squeeze=False)  # own y scale: returns differ by task
         for ax, env in zip(axes[0], done):
             mine = ev[ev["env_name"] == env]
             for _, run in mine.groupby("seed"):
