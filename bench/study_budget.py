@@ -97,11 +97,12 @@ def calibrate(r: dict, study, study_dir: Path) -> None:
                  learning_over_estimate=split["learning_cpu_s_per_agent_step"] / r["cpu_s_per_agent_step"])
 
 
-def verdict_plan(per_cell: dict, study, study_dir: Path) -> list[dict]:  # study: read from its file
+def verdict_plan(per_cell: dict, study, study_dir: Path) -> list[dict]:
     """The order in which the findings' primary verdicts become computable at least cost: greedily,
     the finding whose still-missing cells (every task of its primary scope, all seeds) cost the
     fewest estimated CPU-hours next, counting a cell two findings share once. ``per_cell``: the
-    estimate of one cell per preset (the table's ``cell_cpu_hours``, an idle-machine figure)."""
+    estimate of one cell per preset (the table's ``cell_cpu_hours``, an idle-machine figure; a preset
+    never measured costs infinity, so its findings come last)."""
     import pandas as pd
     from roser_lib import findings
     design = findings.study_design(study.source)
@@ -116,14 +117,14 @@ def verdict_plan(per_cell: dict, study, study_dir: Path) -> list[dict]:  # study
 
     planned, plan, todo = set(), [], list(findings.FINDINGS)
     while todo:
-        cost = {f.id: sum(per_cell.get(p, float("nan")) for p, _ in missing(f) - planned) for f in todo}
+        cost = {f.id: sum(per_cell.get(p, math.inf) for p, _ in missing(f) - planned) for f in todo}
         f = min(todo, key=lambda f: (cost[f.id], f.id))
         new = sorted(missing(f) - planned)
         planned |= set(new)
         plan.append({"finding": f.id, "claim": f.claim, "scope": f.primary_scope,
                      "cells_missing": len(missing(f)), "new_cells": "; ".join(f"{p}/{e}" for p, e in new) or "none",
                      "cpu_hours_next": cost[f.id],
-                     "cpu_hours_cumulative": sum(per_cell.get(p, float("nan")) for p, _ in planned)})
+                     "cpu_hours_cumulative": sum(per_cell.get(p, math.inf) for p, _ in planned)})
         todo.remove(f)
     return plan
 
