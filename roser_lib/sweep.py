@@ -85,9 +85,12 @@ def run_study(study: Study, root: str | Path | None = None, backend: str = "loca
     failures, elsewhere = [], []
     if not collect_only and todo:
         jobs = [CellJob(cell, str(study_dir), backend) for cell in todo]
-        print(f"study {study.name}: {len(done)} of {len(done) + len(todo)} cells finished, "
-              f"{len(jobs)} to run on {backend}" + (f" (-j {workers})" if backend != "slurm" else ""), file=sys.stderr)
-        with StudyProgress(done + todo, study_dir, {c.label for c in done}, desc=f"study {study.name}") as progress:
+        print(f"study {study.name}: {len(done)} of {len(study.cells())} cells finished, "
+              f"{len(jobs)} to run on {backend}" + (f" (-j {workers})" if backend != "slurm" else "")
+              + (" (the cells selected)" if only is not None else ""), file=sys.stderr)
+        # the bar covers the selection: finished cells outside it would start it part-full
+        shown = done if only is None else [c for c in done if (c.preset, c.env) in only]
+        with StudyProgress(shown + todo, study_dir, {c.label for c in shown}, desc=f"study {study.name}") as progress:
             def on_result(cell, result):
                 progress.cell_result(cell, result)
                 if result["status"] == "done":  # keep results.csv current: a killed sweep loses no finished cell

@@ -262,6 +262,7 @@ def test_a_study_file_runs_only_the_selected_cells_and_collects_the_whole_grid(t
     assert sweep_main([str(path), "--root", str(root), "--presets", "nope"]) == 2
     assert "--presets ['nope'] not in study 'pick'; valid choices: sac, ddpg" in capsys.readouterr().err
     assert sweep_main([str(path), "--root", str(root), "--presets", "ddpg"]) == 1  # sac still to run
+    assert "0 of 2 cells finished, 1 to run on local (-j 1) (the cells selected)" in capsys.readouterr().err
     man = json.loads((root / "pick" / "manifest.json").read_text())
     assert {c["preset"]: c["status"] == "done" for c in man["cells"]} == {"sac": False, "ddpg": True}
     assert not (root / "pick" / "cells" / "sac").exists()
