@@ -67,7 +67,7 @@ def summarise(rows: list[dict], env_step: int) -> list[dict]:
         scores = [r["score"] for r in rows if r["candidate"] == cand and r["env"] == env
                   and r["score"] is not None]
         c = fidelity.compare(env, scores, env_step)
-        out.append({"candidate": cand, **{k: v for k, v in c.items() if k != "where"}})
+        out.append({"candidate": cand, **c})
     return out
 
 

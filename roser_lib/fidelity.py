@@ -28,7 +28,8 @@ def compare(env: str, scores, env_step: int = ENV_STEP) -> dict:
     """Our seeds' scores at ``env_step`` against the published range there.
 
     ``where`` is ``inside``, ``below`` or ``above`` (the seed mean against [min, max]), or
-    ``no runs``; ``inside`` is its boolean, kept for the pilot's tables."""
+    ``no runs``; ``inside`` is its boolean, kept for the pilot's tables. :func:`verdicts` takes
+    rows of this form."""
     scores = [float(s) for s in scores]
     ref = reference.published_range(env, env_step)
     mean = float(np.mean(scores)) if scores else float("nan")
@@ -53,9 +54,8 @@ def verdicts(summary: list[dict], locomotion: list[str], seeds: int) -> list[dic
             if r is None or r["seeds"] < seeds:
                 row[env] = f"{r['seeds'] if r else 0} of {seeds} seeds"
                 continue
-            where = "inside" if r["inside"] else "below" if r["mean"] < r["published_min"] else "above"
-            row[env] = where
-            decided.append(where == "inside")
+            row[env] = r["where"]  # as :func:`compare` placed the mean
+            decided.append(r["where"] == "inside")
         row["verdict"] = ("fails" if not all(decided) else
                           "passes" if len(decided) == len(locomotion) else "undecided")
         out.append(row)

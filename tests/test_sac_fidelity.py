@@ -8,8 +8,9 @@ LOCO = ["dmc:walker-walk", "dmc:cheetah-run"]
 
 
 def row(cand, env, seeds, mean, lo=100.0, hi=900.0):
+    where = "below" if mean < lo else "above" if mean > hi else "inside"
     return dict(candidate=cand, env=env, seeds=seeds, mean=mean, published_min=lo, published_max=hi,
-                inside=lo <= mean <= hi)
+                inside=where == "inside", where=where)
 
 
 @pytest.mark.parametrize("rows, expected", [
