@@ -137,6 +137,7 @@ class Agent:
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.seeds = check_seeds([cfg.run.seed] if seeds is None else seeds)
         k = self.n_members = len(self.seeds)
+        self._retired: torch.Tensor | None = None  # (K,) bool once a member is retired (:meth:`retire`)
         a, n, r = cfg.agent, cfg.net, cfg.rep
         init = seed_generators(self.seeds, "init")  # CPU: the initial weights do not depend on the device
         self.noise_generators = seed_generators(self.seeds, "policy", self.device)
@@ -294,9 +295,23 @@ class Agent:
         y, zs, _ = self._td(obs_n, self.norm(big.next_obs), big.action, big.reward, big.terminated)
         with torch.no_grad():
             q = self._pairs(self.critic(self.critic_input(obs_n, zs, big.action)))
-        pos, weights = laber_subsample((q - y[:, None]).abs().max(1).values, batch_size,
+        pos, weights = laber_subsample(self.finite_for_retired((q - y[:, None]).abs().max(1).values), batch_size,
                                        getattr(buffer, "generators", None) or self.replay_generators)
         return big.subset(pos), y.gather(1, pos), weights
+
+    def retire(self, member: int) -> None:
+        """Member ``member`` diverged and the trainer retired it. It goes on computing (its NaNs reach
+        no other member: members share no state), but what it hands to the replay buffer's checks
+        (priorities, LaBER's |delta|) is 1 from now on, so those checks keep guarding the others."""
+        if self._retired is None:
+            self._retired = torch.zeros(self.n_members, dtype=torch.bool, device=self.device)
+        self._retired[member] = True
+
+    def finite_for_retired(self, x: torch.Tensor) -> torch.Tensor:
+        """``x`` ``(K, ...)`` with every retired member's row set to 1 (``x`` itself when none is)."""
+        if self._retired is None:
+            return x
+        return x.masked_fill(self._retired.view(-1, *([1] * (x.dim() - 1))), 1.0)
 
     def update(self, buffer: ReplayBuffer, t: int, total: int) -> dict[str, torch.Tensor]:
         """One gradient update of every seed (the numbered order in the module docstring); returns
@@ -334,7 +349,7 @@ class Agent:
                 else:
                     td_abs = (q.detach() - y[:, None]).abs().max(1).values
                     prio = per_priority(td_abs, cfg.replay.per_eps) if rule == "per" else lap_priority(td_abs)
-            buffer.update_priorities(batch.idx, prio)
+            buffer.update_priorities(batch.idx, self.finite_for_retired(prio))
 
         self.critic_opt.zero_grad(set_to_none=True)
         critic_losses.sum().backward()  # summed: each seed's gradient is its own loss's

@@ -36,7 +36,7 @@ from tqdm.auto import tqdm
 from .locks import LockedError, RunLock
 from .provenance import atomic_write_text
 from .study import Cell, nonfinite_metrics, read_json, seed_state, write_cell_record
-from .trainer import progress_disabled, train
+from .trainer import CHECKPOINT, progress_disabled, train
 
 BACKENDS = ("local", "submitit-local", "slurm")
 GENERIC_SUBMITIT = ("timeout_min", "mem_gb", "cpus_per_task", "gpus_per_node", "nodes", "tasks_per_node", "name",
@@ -103,7 +103,9 @@ def run_cell(job: CellJob) -> dict:
             _raise_on_sigterm()
             (cell_dir / "error.txt").unlink(missing_ok=True)
             states = {s: seed_state(cell.seed_dir(study_dir, s), c) for s, c in zip(cell.seeds, cell.configs)}
-            todo = [c for c in cell.configs if states[c.run.seed] in ("absent", "started")]
+            # a seed retired from the cell's unfinished K-seed run resumes with it (as retired)
+            resumable = ("absent", "started", "diverged") if (cell_dir / CHECKPOINT).exists() else ("absent", "started")
+            todo = [c for c in cell.configs if states[c.run.seed] in resumable]
             train_cell(cell, study_dir, todo)
             _raise_unless_finished(cell, study_dir)
             wall = time.perf_counter() - start
@@ -143,7 +145,9 @@ class StudyProgress:
         self.failed: set[str] = set()
         self.steps = {c.label: len(c.seeds) * c.configs[0].run.total_agent_steps for c in cells}
         self.total = sum(self.steps.values())
-        self.n = sum(self.steps[c.label] for c in cells if c.label in self.done)  # kept here: a disabled bar counts nothing
+        # the bar starts at what is already logged (finished cells, resumed ones), so its rate is this
+        # run's; kept here because a disabled bar counts nothing
+        self.n = self.start_n = sum(self._cell_steps(c) for c in cells)
         self.bar = tqdm(total=self.total, initial=self.n, desc=desc, unit="step",
                         disable=progress_disabled(), mininterval=1.0, smoothing=0.05)
         self._stop = threading.Event()

@@ -13,14 +13,18 @@ import numpy as np
 from .agent import Agent
 
 
-def evaluate_members(agent: Agent, envs: list, episodes: int, seed_bases: list[int]) -> list[dict[str, float]]:
+def evaluate_members(agent: Agent, envs: list, episodes: int, seed_bases: list[int]) -> list[dict[str, float] | None]:
     """Deterministic evaluation of every seed on its own env, the K envs stepped together (one
     batched forward pass per step); a seed whose episodes are done waits. Returns one dict per
-    seed: mean return and (where the task reports it) success rate."""
+    seed: mean return and (where the task reports it) success rate. An env given as None (a seed
+    retired after diverging) is not evaluated and gets None."""
     k = len(envs)
     returns, successes = [[] for _ in range(k)], [[] for _ in range(k)]
-    episode, total, success = [0] * k, [0.0] * k, [None] * k
-    obs = [env.reset(seed=base)[0] for env, base in zip(envs, seed_bases)]
+    episode = [episodes if env is None else 0 for env in envs]
+    total, success = [0.0] * k, [None] * k
+    live = next(i for i, env in enumerate(envs) if env is not None)
+    obs = [env.reset(seed=base)[0] if env is not None else None for env, base in zip(envs, seed_bases)]
+    obs = [o if o is not None else np.zeros_like(obs[live]) for o in obs]  # a retired seed's row is ignored
     while any(e < episodes for e in episode):
         actions = agent.act(np.stack(obs), deterministic=True)
         for i, env in enumerate(envs):
@@ -39,7 +43,10 @@ def evaluate_members(agent: Agent, envs: list, episodes: int, seed_bases: list[i
                 if episode[i] < episodes:
                     obs[i], _ = env.reset(seed=seed_bases[i] + episode[i])
     out = []
-    for r, s in zip(returns, successes):
+    for env, r, s in zip(envs, returns, successes):
+        if env is None:
+            out.append(None)
+            continue
         result = {"eval_return": float(np.mean(r))}
         if s:
             result["eval_success"] = float(np.mean(s))

@@ -5,6 +5,8 @@
   ("diverged at agent step t: critic_loss=nan (try a lower agent.critic_lr)") at the first
   non-finite value, naming the seed. One host sync per call, whatever the number of metrics.
   :func:`check_finite_array` does the same for actions and returns (numpy).
+  :func:`nonfinite_members` / :func:`nonfinite_rows` return one error per member instead, which
+  lets a K-seed run retire the diverged seeds and train the others on (``roser_lib.trainer``).
 * :class:`StopSignals` turns SIGINT/SIGTERM (Slurm sends SIGTERM before preemption) into a flag.
   The trainer polls it at safe points (every env at an episode end), writes a checkpoint and
   raises :class:`Interrupted`, whose ``exit_code`` is 128 + the signal (130 SIGINT, 143 SIGTERM).
@@ -58,14 +60,40 @@ class DivergedError(RuntimeError):
         return 3
 
 
+class SeedsDiverged(DivergedError):
+    """A K-seed run retired the seeds that diverged and trained the others to the end.
+
+    ``errors``: seed -> why it stopped (its ``failed.json`` holds the details); ``finished``: the
+    seeds that finished (folders with ``manifest.json``); ``runs``: their Runs. Exit code 3, as
+    for any divergence: the run as a whole did not give every seed asked for."""
+
+    def __init__(self, errors: Mapping[int, str], finished: list[int], runs: list | None = None):
+        self.errors, self.finished, self.runs = dict(errors), list(finished), list(runs or [])
+        first = next(iter(self.errors))
+        self.details = {"seed": first, "member": None}
+        RuntimeError.__init__(self, "; ".join(f"seed {s}: {why}" for s, why in self.errors.items())
+                              + f"; seeds {self.finished} finished")
+
+
 def check_finite(metrics: Mapping[str, Any], step: int, seeds: list[int] | None = None) -> None:
     """Raise :class:`DivergedError` for the first non-finite entry of ``metrics``.
 
     Values are floats, numpy arrays or torch tensors of shape ``()`` or ``(K,)`` (member k is
     seed ``seeds[k]``). Tensors are stacked on their device and moved to the host once.
     """
+    errors = nonfinite_members(metrics, step, seeds)
+    if errors:
+        raise errors[0]
+
+
+def nonfinite_members(metrics: Mapping[str, Any], step: int, seeds: list[int] | None = None,
+                      skip=()) -> list[DivergedError]:
+    """One :class:`DivergedError` per member with a non-finite entry in ``metrics`` (naming its
+    first bad metric), members in ``skip`` left out; ``[]`` when all is finite. An error whose
+    ``details["member"]`` is None came from a value no single member owns (a scalar shared by all).
+    """
     if not metrics:
-        return
+        return []
     rows, tensors = [], {}
     for name in metrics:
         v = metrics[name]
@@ -78,31 +106,44 @@ def check_finite(metrics: Mapping[str, Any], step: int, seeds: list[int] | None 
 
         width = max(t.numel() for t in tensors.values())
         stacked = torch.stack([t.expand(width) if t.numel() == 1 else t for t in tensors.values()])
-        if bool(torch.isfinite(stacked).all()):  # the one host sync of the common case
-            stacked = None
-        else:
+        if not bool(torch.isfinite(stacked).all()):  # all finite: the one host sync of the common case
             rows += list(zip(tensors, stacked.cpu().numpy()))
+    errors: dict = {}
     for name, values in rows:
-        bad = np.flatnonzero(~np.isfinite(values))
-        if len(bad):
-            k = int(bad[0])
+        for k in np.flatnonzero(~np.isfinite(values)):
+            k = int(k)
             member = k if values.size > 1 or seeds else None
+            if member in skip or member in errors:
+                continue
             seed = seeds[k] if seeds is not None and k < len(seeds) else None
-            raise DivergedError(step, name, float(values[k]), member, seed)
+            errors[member] = DivergedError(step, name, float(values[k]), member, seed)
+    return list(errors.values())
 
 
 def check_finite_array(name: str, values, step: int, seeds: list[int] | None = None) -> None:
     """:func:`check_finite` for one numpy array whose first axis is the member (actions ``(K, A)``,
     returns ``(K,)``): cheap enough to call on every action before it reaches the simulator."""
+    errors = nonfinite_rows(name, values, step, seeds)
+    if errors:
+        raise errors[0]
+
+
+def nonfinite_rows(name: str, values, step: int, seeds: list[int] | None = None, skip=()) -> list[DivergedError]:
+    """:func:`nonfinite_members` for one numpy array whose first axis is the member."""
     a = np.asarray(values, dtype=float)
     if np.isfinite(a).all():
-        return
+        return []
     rows = a.reshape(a.shape[0], -1) if a.ndim > 1 else a.reshape(-1, 1)
-    k = int(np.flatnonzero(~np.isfinite(rows).all(axis=1))[0])
-    value = float(rows[k][~np.isfinite(rows[k])][0])
-    member = k if (a.ndim >= 1 and a.shape[0] > 1) or seeds else None
-    seed = seeds[k] if seeds is not None and k < len(seeds) else None
-    raise DivergedError(step, name, value, member, seed)
+    errors = []
+    for k in np.flatnonzero(~np.isfinite(rows).all(axis=1)):
+        k = int(k)
+        member = k if (a.ndim >= 1 and a.shape[0] > 1) or seeds else None
+        if member in skip:
+            continue
+        value = float(rows[k][~np.isfinite(rows[k])][0])
+        seed = seeds[k] if seeds is not None and k < len(seeds) else None
+        errors.append(DivergedError(step, name, value, member, seed))
+    return errors
 
 
 # ---------------------------------------------------------------------------------- signals

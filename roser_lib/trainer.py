@@ -34,11 +34,19 @@ Numbered details (the book's implementation-details boxes cite these):
    then copied to the device (RNG states stay CPU byte tensors, as ``set_state`` requires). Wall
    and CPU time accumulate over the segments of a resumed run (``manifest.json``: ``wall_time_s``,
    ``cpu_time_s``, ``segments``; for K seeds the time of the whole process, ``vectorised_seeds``).
+8. A seed that diverges (a non-finite action, loss, Q value or return, or a simulator failure) is
+   *retired* when K > 1: its ``failed.json`` is written at once, nothing more is logged or evaluated
+   for it, its env idles, and its replay priorities are held finite (``Agent.retire``). Members share
+   no state, so the other seeds' runs are bit-identical to the run without the divergence
+   (``tests/test_retire.py``); they finish with manifests, then :class:`~roser_lib.safety.
+   SeedsDiverged` (exit 3) names what failed. A resumed run keeps a seed retired whose folder holds
+   ``failed.json`` of the same config. With K = 1 a divergence stops the run, as it always did.
 """
 from __future__ import annotations
 
 import os
 import random
+import sys
 import time
 from contextlib import ExitStack
 from dataclasses import dataclass, field
@@ -57,11 +65,12 @@ from .evaluation import evaluate, evaluate_members  # noqa: F401
 from .locks import RunLock
 from .policy import load_agent, save_agent
 from . import rundir
-from .rundir import (AGENT, LOG_COLUMNS, RunFolderError, check_finished, prepare_run_folder,  # noqa: F401
+from .rundir import (AGENT, FAILED, LOG_COLUMNS, RunFolderError, check_finished, prepare_run_folder,  # noqa: F401
                      read_config, read_json, read_log, write_failed)
-from .run_seeds import (LogRows, SeedState, close_logs, open_logs, run_folders, seed_config, write_configs,
-                        write_logs, write_manifests)
-from .safety import CheckpointClock, DivergedError, Interrupted, StopSignals, check_finite, check_finite_array
+from .run_seeds import (LogRows, SeedState, close_logs, failed_here, open_logs, run_folders, seed_config, step_envs,
+                        write_configs, write_logs, write_manifests)
+from .safety import (CheckpointClock, DivergedError, Interrupted, SeedsDiverged, StopSignals, nonfinite_members,
+                     nonfinite_rows)
 
 CHECKPOINT = "checkpoint.pt"
 
@@ -117,21 +126,6 @@ def load_checkpoint(path: Path, configs: list[Config], seeds: list[int]) -> dict
     return ckpt
 
 
-def step_envs(members: list[SeedState], action: np.ndarray, t: int, seeds: list[int]) -> list[tuple]:
-    """One step of every seed's env; a simulator that gives up (dm_control's PhysicsError on
-    unstable dynamics) is a divergence of that seed, not a traceback."""
-    out = []
-    for i, (m, a) in enumerate(zip(members, action)):
-        try:
-            out.append(m.env.step(a))
-        except Exception as err:
-            if type(err).__name__ != "PhysicsError":
-                raise
-            raise DivergedError(t, "physics", float("nan"), i, seeds[i],
-                                reason=f"the simulator failed ({type(err).__name__}: {err})") from err
-    return out
-
-
 def _metric_rows(metrics: dict[str, torch.Tensor]) -> dict[str, list[float]]:
     """Every metric as one float per seed, with one device->host transfer."""
     if not metrics:
@@ -174,7 +168,12 @@ def train(config: Config, out_dir: str | Path | None = None, resume: bool = True
             stack.enter_context(RunLock(folder))
         if force:
             (out / CHECKPOINT).unlink(missing_ok=True)
-        states = [prepare_run_folder(f, c, force=force, resume=resume) for f, c in zip(folders, configs)]
+        # A K-seed run that retired a diverged seed resumes with it retired (failed.json, same config)
+        resumable = resume and not force and not single and (out / CHECKPOINT).exists()
+        states = ["retired" if resumable and failed_here(f, c) else prepare_run_folder(f, c, force=force, resume=resume)
+                  for f, c in zip(folders, configs)]
+        if all(state == "retired" for state in states):
+            prepare_run_folder(folders[0], configs[0])  # raises: every seed of it failed
         if all(state == "finished" for state in states):
             print(f"{out}: a finished run of this config is already there; skipped (force=True / --force retrains it)")
             runs = [finished_run_of(f, c) for f, c in zip(folders, configs)]
@@ -186,6 +185,8 @@ def train(config: Config, out_dir: str | Path | None = None, resume: bool = True
         stop = stack.enter_context(StopSignals())
         try:
             return _train(config, out, resume, progress, seeds, _interrupt_at, stop)
+        except SeedsDiverged:  # the diverged seeds wrote failed.json when they were retired
+            raise
         except DivergedError as err:
             k = err.details["member"] or 0
             write_failed(folders[k], configs[k], err)
@@ -249,6 +250,36 @@ def _train(config: Config, out_dir: Path | None, resume: bool, progress: bool, s
         metrics = {name: v.to(device) for name, v in ckpt["metrics"].items()}  # latest values, first-seen order
         prior_wall, prior_cpu = ckpt["elapsed_wall_s"], ckpt["elapsed_cpu_s"]
         segments = ckpt["segments"] + 1
+        for m, c in zip(members, configs):  # retired before this segment (train() accepted their failed.json)
+            m.retired = m.folder is not None and failed_here(m.folder, c)
+    retired_errors = {m.cfg.run.seed: read_json(m.folder / FAILED).get("error", "diverged")
+                      for m in members if m.retired}
+    for i, m in enumerate(members):
+        if m.retired:
+            agent.retire(i)
+
+    def retire(errors: list[DivergedError]) -> None:
+        """Retire each member that diverged: failed.json now, nothing more logged or evaluated for it,
+        its env idle. The others train on exactly as before (members share no state). Raises the
+        error when no seed is left, or when no single member is to blame."""
+        for err in errors:
+            if err.details["member"] is None:
+                raise err
+        for err in errors:
+            m = members[err.details["member"]]
+            write_logs([m])  # its rows so far, the non-finite one included
+            m.retired = True
+            agent.retire(err.details["member"])
+            retired_errors[m.cfg.run.seed] = str(err)
+            if m.folder is not None:
+                write_failed(m.folder, m.cfg, err)
+            left = [x.cfg.run.seed for x in members if not x.retired]
+            if left:
+                tqdm.write(f"{err}: seed {m.cfg.run.seed} is retired (failed.json), seeds {left} train on",
+                           file=sys.stderr)
+        if errors and all(m.retired for m in members):
+            raise errors[0]
+
     write_configs(members)
     open_logs(members)
     clock = CheckpointClock(cfg.run.checkpoint_every, cfg.run.checkpoint_minutes, step=t)
@@ -279,6 +310,9 @@ def _train(config: Config, out_dir: Path | None, resume: bool, progress: bool, s
         return out_runs[0] if single else out_runs
 
     stop_at = None  # agent step at which a stop signal arrived
+
+    def retired_members() -> list[int]:
+        return [i for i, m in enumerate(members) if m.retired]
     while t < total:
         if _interrupt_at is not None and t >= _interrupt_at:
             bar.close()
@@ -290,14 +324,18 @@ def _train(config: Config, out_dir: Path | None, resume: bool, progress: bool, s
             action = np.stack([m.rng.uniform(-1.0, 1.0, act_dim).astype(np.float32) for m in members])
         else:
             action = agent.act(obs)
-            check_finite_array("action", action, t, seeds)  # before a NaN reaches the simulator
-        steps = step_envs(members, action, t, seeds)
+            retire(nonfinite_rows("action", action, t, seeds, skip=retired_members()))  # before the simulator
+        action[retired_members()] = 0.0  # a retired seed's row is never stepped: finite, to be safe
+        steps, physics_errors = step_envs(members, action, t, seeds)
+        retire(physics_errors)
         next_obs = np.stack([s[0] for s in steps])
         reward = np.array([s[1] for s in steps], dtype=np.float32)
         terminated = np.array([s[2] for s in steps], dtype=bool)
         truncated = np.array([s[3] for s in steps], dtype=bool)
         buffer.add(obs, action, reward, next_obs, terminated, truncated)
         for m, (_, r, _, _, info) in zip(members, steps):
+            if m.retired:
+                continue
             m.ep_return += float(r)
             m.env_steps += int(info.get("env_steps", 1))
         t += 1
@@ -314,27 +352,34 @@ def _train(config: Config, out_dir: Path | None, resume: bool, progress: bool, s
             sps = (t - start_t) / max(time.perf_counter() - start_time, 1e-9)  # agent steps/s of each seed
             cpu = prior_cpu + time.process_time() - start_cpu  # steadier than wall on a shared machine
             for i, m in enumerate(members):
+                if m.retired:
+                    continue
                 for name, values in rows.items():
                     m.log.add(name, m.env_steps, t, values[i])
                 m.log.add("steps_per_second", m.env_steps, t, sps)
                 m.log.add("cpu_seconds", m.env_steps, t, cpu)
             write_logs(members)  # the rows reach log.csv (and TensorBoard) now, not at the next checkpoint
-            check_finite({name: np.asarray(v) for name, v in rows.items()}, t, seeds)
+            retire(nonfinite_members({name: np.asarray(v) for name, v in rows.items()}, t, seeds,
+                                     skip=retired_members()))
         if t % cfg.run.eval_every == 0 or t == total:
-            results = evaluate_members(agent, [m.eval_env for m in members], cfg.run.eval_episodes,
+            results = evaluate_members(agent, [None if m.retired else m.eval_env for m in members],
+                                       cfg.run.eval_episodes,
                                        [m.cfg.run.seed + 10_000 + eval_index * cfg.run.eval_episodes for m in members])
             eval_index += 1
             for m, result in zip(members, results):
-                for name, value in result.items():
+                for name, value in (result or {}).items():
                     m.log.add(name, m.env_steps, t, value)
             write_logs(members)
-            check_finite({"eval_return": np.array([r["eval_return"] for r in results])}, t, seeds)
-            bar.set_postfix(eval_return=f"{np.mean([r['eval_return'] for r in results]):.1f}", refresh=False)
+            returns = np.array([np.nan if r is None else r["eval_return"] for r in results])
+            retire(nonfinite_members({"eval_return": returns}, t, seeds, skip=retired_members()))
+            bar.set_postfix(eval_return=f"{np.nanmean(returns[~np.array([m.retired for m in members])]):.1f}",
+                            refresh=False)
 
-        done = terminated | truncated
-        check_finite_array("train_return", np.array([m.ep_return if e else 0.0 for m, e in zip(members, done)]), t, seeds)
+        done = terminated | truncated  # a retired seed's idle row counts as ended: safe points never wait for it
+        retire(nonfinite_rows("train_return", np.array([m.ep_return if e else 0.0 for m, e in zip(members, done)]),
+                              t, seeds, skip=retired_members()))
         for m, ended in zip(members, done):
-            if ended:
+            if ended and not m.retired:
                 m.log.add("train_return", m.env_steps, t, m.ep_return)
                 m.ep_return = 0.0
         if stop.requested and stop_at is None:
@@ -353,19 +398,25 @@ def _train(config: Config, out_dir: Path | None, resume: bool, progress: bool, s
             raise Interrupted(stop.signum, t, out, note=f" (no safe point within {STOP_WAIT_STEPS} agent steps: "
                                                         f"it resumes from the checkpoint of step {last_ckpt})")
         for m, ended, o in zip(members, done, next_obs):
-            m.obs = m.env.reset(seed=int(m.rng.integers(2**31)))[0] if ended else o
+            if not m.retired:
+                m.obs = m.env.reset(seed=int(m.rng.integers(2**31)))[0] if ended else o
     bar.close()
     wall = prior_wall + time.perf_counter() - start_time  # all segments of a resumed run
     cpu = prior_cpu + time.process_time() - start_cpu
+    finished = [m for m in members if not m.retired]
     if out is not None:
         write_logs(members)
         close_logs(members)
         for i, m in enumerate(members):  # what acting needs, kept (roser_lib.policy.load_agent)
-            save_agent(m.folder / AGENT, agent, member=i)
-        write_manifests(members, wall_time_s=wall, cpu_time_s=cpu, segments=segments, agent_steps=t,
+            if not m.retired:
+                save_agent(m.folder / AGENT, agent, member=i)
+        write_manifests(finished, wall_time_s=wall, cpu_time_s=cpu, segments=segments, agent_steps=t,
                         device=str(device), parameter_counts=agent.parameter_counts(),
                         buffer_bytes=buffer.memory_bytes() // k, vectorised_seeds=seeds)
         ckpt_path.unlink(missing_ok=True)
+    if retired_errors:
+        done_runs = [r for r, m in zip(runs({"discount": discount}), members) if not m.retired]
+        raise SeedsDiverged(retired_errors, [m.cfg.run.seed for m in finished], done_runs)
     return runs({"discount": discount})
 
 

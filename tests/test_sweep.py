@@ -192,6 +192,7 @@ def test_progress_counts_agent_steps_of_all_cells(finished, tmp_path):
     with StudyProgress(cells, study_dir, done=set(), interval_s=60) as progress:
         assert progress.total == 2 * 2 * 120
         assert progress.n == 2 * 120  # the finished sac cell's seeds, read from their files
+        assert progress.start_n == 2 * 120  # the bar starts there: its rate counts only new steps
         progress.cell_result(cells[1], {"status": "failed"})
         assert progress.n == progress.total and progress.failed == {cells[1].label}
 
