@@ -133,3 +133,32 @@ def test_evaluation_leaves_out_a_retired_seed():
     full = evaluate_members(agent, envs, 1, [10, 11, 12])
     part = evaluate_members(agent, [envs[0], None, envs[2]], 1, [10, 11, 12])
     assert part[1] is None and part[0] == full[0] and part[2] == full[2]
+
+
+def test_a_simulator_failure_retires_its_seed_and_a_retired_env_is_never_stepped():
+    from roser_lib.run_seeds import SeedState, step_envs
+
+    class PhysicsError(Exception):  # dm_control's, by name
+        pass
+
+    class Env:
+        def __init__(self, fail=False):
+            self.fail, self.calls = fail, 0
+
+        def step(self, a):
+            self.calls += 1
+            if self.fail:
+                raise PhysicsError("mjWARN_BADQACC")
+            return np.ones(3), 1.0, False, False, {"env_steps": 2}
+
+    members = [SeedState(_cfg(seed=s), None, Env(fail=(s == 1)), None, np.random.default_rng(s), None,
+                         obs=np.full(3, float(s))) for s in SEEDS]
+    steps, errors = step_envs(members, np.zeros((3, 1)), 7, SEEDS)
+    assert [(e.details["member"], e.details["seed"], e.details["agent_step"]) for e in errors] == [(1, 1, 7)]
+    assert "the simulator failed (PhysicsError: mjWARN_BADQACC)" in str(errors[0])
+    assert steps[0][1] == steps[2][1] == 1.0
+    idle_obs, reward, terminated, truncated, info = steps[1]  # same observation, nothing earned, ended
+    assert np.array_equal(idle_obs, members[1].obs) and (reward, terminated, truncated, info["env_steps"]) == (0.0, False, True, 0)
+    members[1].retired = True
+    step_envs(members, np.zeros((3, 1)), 8, SEEDS)
+    assert [m.env.calls for m in members] == [2, 1, 2]  # the retired env was stepped once, when it failed
