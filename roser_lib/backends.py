@@ -36,6 +36,7 @@ from tqdm.auto import tqdm
 from .locks import LockedError, RunLock
 from .provenance import atomic_write_text
 from .study import Cell, nonfinite_metrics, read_json, seed_state, write_cell_record
+from .safety import Interrupted
 from .trainer import CHECKPOINT, progress_disabled, train
 
 BACKENDS = ("local", "submitit-local", "slurm")
@@ -113,6 +114,8 @@ def run_cell(job: CellJob) -> dict:
         return {**result, "status": "done", "wall_time_s": wall}
     except LockedError as err:  # another worker trains it: not a failure of the cell
         return {**result, "status": "locked", "message": str(err)}
+    except Interrupted:  # stopped on a signal after a checkpoint: unfinished and resumable, not failed
+        raise
     except (Exception, SystemExit) as err:
         path = record_failure(cell, study_dir, traceback.format_exc())
         if isinstance(err, SystemExit):

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from .backends import BACKENDS, CellJob, StudyProgress, execute
 from .envs import make_env
+from .safety import Interrupted
 from .study import StaleRunError, Study, collect, default_root, load_study, _display_path, cell_finished
 
 PREFIX = "python -m roser_lib sweep"
@@ -199,6 +200,9 @@ def main(argv: list[str] | None = None) -> int:
                          collect_only=args.collect_only, only=only,
                          wait_for_jobs=not args.no_wait, command=command,
                          collection_command=f"{PREFIX} {shlex.join(argv)}")
+    except Interrupted as stop:  # the cell wrote its checkpoint: the same command resumes it
+        print(f"{stop}; rerun `{PREFIX} {shlex.join(argv)}` to resume", file=sys.stderr)
+        return stop.exit_code
     except (ValueError, ImportError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

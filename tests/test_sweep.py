@@ -317,3 +317,25 @@ def test_publishing_recomputes_committed_findings_in_the_destination_only(tmp_pa
     assert (source / "findings.csv").read_bytes() == before  # the committed study is not touched
     assert json.loads((dest / "findings_manifest.json").read_text())["reps"] == \
         json.loads((source / "findings_manifest.json").read_text())["reps"]
+
+
+def test_a_cell_stopped_by_a_signal_is_unfinished_not_failed(tmp_path, monkeypatch, capsys):
+    import signal
+
+    from roser_lib import backends
+    from roser_lib.safety import Interrupted
+
+    def stopped(*args, **kwargs):  # what train() raises after SIGTERM's checkpoint
+        raise Interrupted(signal.SIGTERM, 2600, tmp_path)
+
+    monkeypatch.setattr(backends, "train", stopped)
+    study = Study("stop", "smoke", ("sac",), (ENV,), (0,), 120)
+    (cell,) = study.cells()
+    with pytest.raises(SystemExit) as err:
+        run_cell(CellJob(cell, str(tmp_path), "local"))
+    assert err.value.code == 143 and not (cell.dir(tmp_path) / "error.txt").exists()
+    path = study_file(tmp_path, "stop")
+    assert sweep_main([str(path), "--root", str(tmp_path / "root")]) == 143
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith("stopped by SIGTERM at agent step 2600") and last.endswith(
+        f"rerun `python -m roser_lib sweep {path} --root {tmp_path / 'root'}` to resume")
