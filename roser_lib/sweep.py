@@ -151,6 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", default="local", choices=BACKENDS)
     p.add_argument("-j", "--jobs", type=int, default=1, help="cells at once (local pool, submitit-local chunk)")
     p.add_argument("--collect-only", action="store_true", help="train nothing: rewrite results.csv and manifest.json")
+    p.add_argument("--status", action="store_true",
+                   help="train nothing: print each cell's state, steps and CPU time (spent, and left at its own rate)")
     p.add_argument("--root", default=None, help="results root (default: the project's data/runs)")
     p.add_argument("--steps", type=int, default=None, help="total agent steps, replaces the file's `steps`")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="config override for every cell, repeatable")
@@ -196,6 +198,11 @@ def main(argv: list[str] | None = None) -> int:
         extras = ([f"--steps={args.steps}"] if args.steps is not None else []) + [f"--set={p}" for p in args.set or []]
         command = regenerate_command(study, extras)
         only = select(study, args.presets, args.envs) if args.study_file else None
+        if args.status:
+            from .study_status import format_status, study_status
+
+            print(format_status(study, study_status(study, Path(args.root or default_root()) / study.name)))
+            return 0
         return run_study(study, root=args.root, backend=args.backend, workers=args.jobs,
                          collect_only=args.collect_only, only=only,
                          wait_for_jobs=not args.no_wait, command=command,
