@@ -313,6 +313,7 @@ def _train(config: Config, out_dir: Path | None, resume: bool, progress: bool, s
 
     def retired_members() -> list[int]:
         return [i for i, m in enumerate(members) if m.retired]
+
     while t < total:
         if _interrupt_at is not None and t >= _interrupt_at:
             bar.close()

@@ -54,7 +54,8 @@ def test_the_other_seeds_train_on_exactly_as_without_the_diverged_one(name, tmp_
     cfg = _cfg(name)
     clean = train(cfg, out_dir=tmp_path / "clean", progress=False, seeds=SEEDS)
     _poison(monkeypatch, at=150)
-    with pytest.raises(SeedsDiverged, match=r"seed 1: diverged at agent step 150: action=nan .*seeds \[0, 2\] finished") as err:
+    expected = r"seed 1: diverged at agent step 150: action=nan .*seeds \[0, 2\] finished"
+    with pytest.raises(SeedsDiverged, match=expected) as err:
         train(cfg, out_dir=tmp_path / "poisoned", progress=False, seeds=SEEDS)
     assert err.value.finished == [0, 2] and [r.config.run.seed for r in err.value.runs] == [0, 2]
     assert err.value.exit_code == 3
@@ -158,7 +159,8 @@ def test_a_simulator_failure_retires_its_seed_and_a_retired_env_is_never_stepped
     assert "the simulator failed (PhysicsError: mjWARN_BADQACC)" in str(errors[0])
     assert steps[0][1] == steps[2][1] == 1.0
     idle_obs, reward, terminated, truncated, info = steps[1]  # same observation, nothing earned, ended
-    assert np.array_equal(idle_obs, members[1].obs) and (reward, terminated, truncated, info["env_steps"]) == (0.0, False, True, 0)
+    assert np.array_equal(idle_obs, members[1].obs)
+    assert (reward, terminated, truncated, info["env_steps"]) == (0.0, False, True, 0)
     members[1].retired = True
     step_envs(members, np.zeros((3, 1)), 8, SEEDS)
     assert [m.env.calls for m in members] == [2, 1, 2]  # the retired env was stepped once, when it failed
