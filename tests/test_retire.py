@@ -73,16 +73,17 @@ def test_the_other_seeds_train_on_exactly_as_without_the_diverged_one(name, tmp_
     assert not (tmp_path / "poisoned" / CHECKPOINT).exists()
 
 
-def test_a_run_interrupted_after_a_retirement_resumes_with_the_seed_still_retired(tmp_path, monkeypatch):
+@pytest.mark.parametrize("at", [150, 250])  # before the checkpoint of step 200 (it holds the NaNs), after it
+def test_a_run_interrupted_after_a_retirement_resumes_with_the_seed_still_retired(at, tmp_path, monkeypatch):
     cfg = _cfg("sac+er")
     clean = train(cfg, out_dir=tmp_path / "clean", progress=False, seeds=SEEDS)
-    _poison(monkeypatch, at=250)  # after the checkpoint of step 200
+    _poison(monkeypatch, at=at)
     train(cfg, out_dir=tmp_path / "run", progress=False, seeds=SEEDS, _interrupt_at=300)  # a crash at 300
     seed1 = tmp_path / "run" / "seed1"
     assert (seed1 / "failed.json").exists() and (tmp_path / "run" / CHECKPOINT).exists()
     log_at_failure = (seed1 / "log.csv").read_text()
-    monkeypatch.undo()  # the resumed segment restarts at step 200, before the poison: seed 1 stays retired
-    with pytest.raises(SeedsDiverged, match=r"seed 1: diverged at agent step 250: action=nan") as err:
+    monkeypatch.undo()  # the resumed segment restarts at step 200 without the poison: seed 1 stays retired
+    with pytest.raises(SeedsDiverged, match=rf"seed 1: diverged at agent step {at}: action=nan") as err:
         train(cfg, out_dir=tmp_path / "run", progress=False, seeds=SEEDS)
     for run, seed in zip(err.value.runs, [0, 2]):
         pd.testing.assert_frame_equal(_deterministic(run.log), _deterministic(clean[seed].log))
