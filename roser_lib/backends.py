@@ -9,7 +9,10 @@
 
 Every backend calls :func:`run_cell`, which never raises for a failing cell: it writes
 ``error.txt`` (cell name and traceback) into the cell folder and returns a result dict, so the
-sweep goes on. Submitit parameters come from the study's ``[slurm]`` table and ``--slurm K=V``:
+sweep goes on. A seed that diverges inside a cell is retired by the trainer and the cell's other
+seeds finish first (``roser_lib.trainer``, detail 8); the cell is then failed, its finished seeds
+kept. A cell stopped by SIGTERM/SIGINT after its checkpoint is unfinished, not failed: no
+``error.txt``, and the signal's exit code propagates. Submitit parameters come from the study's ``[slurm]`` table and ``--slurm K=V``:
 the generic names of :class:`submitit.AutoExecutor` (``timeout_min``, ``mem_gb``,
 ``cpus_per_task``, ``gpus_per_node``, ``nodes``, ``tasks_per_node``, ``name``) as they are, any
 other name as a Slurm parameter (``partition``, ``account``, ``array_parallelism``, ...; the

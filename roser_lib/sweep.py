@@ -1,8 +1,8 @@
 """``python -m roser_lib sweep``: run a study file's cells on a backend, then collect them.
 
     python -m roser_lib sweep studies/NAME.toml [--backend local|slurm|submitit-local] [-j N]
-                              [--collect-only] [--root DIR] [--steps N] [--set KEY=VALUE ...]
-                              [--slurm KEY=VALUE ...] [--no-wait]
+                              [--collect-only | --status] [--root DIR] [--steps N]
+                              [--set KEY=VALUE ...] [--slurm KEY=VALUE ...] [--no-wait]
 
 The study file format is in :mod:`roser_lib.study` and ``data/runs/README.md``. Without a file,
 the flag form ``--study NAME --presets ... --envs ... --seeds ... [--scale S]`` describes the same
@@ -11,7 +11,9 @@ environment is made once, and finished cells of another config stop the sweep (i
 and new runs); then the unfinished cells run (finished ones are skipped, started ones resume from
 their checkpoints), failing cells are recorded in their ``error.txt`` while the others go on, and
 :func:`roser_lib.study.collect` writes ``results.csv`` and ``manifest.json``. Exit status: 0 when
-every cell is finished, 1 when some failed or are unfinished, 2 for bad input.
+every cell is finished, 1 when some failed or are unfinished, 2 for bad input, 130/143 when a
+signal stopped it (after the running cell's checkpoint; the same command resumes). ``--status``
+trains nothing and prints where each cell stands (:mod:`roser_lib.study_status`).
 """
 from __future__ import annotations
 
