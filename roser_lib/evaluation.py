@@ -17,7 +17,8 @@ def evaluate_members(agent: Agent, envs: list, episodes: int, seed_bases: list[i
     """Deterministic evaluation of every seed on its own env, the K envs stepped together (one
     batched forward pass per step); a seed whose episodes are done waits. Returns one dict per
     seed: mean return and (where the task reports it) success rate. An env given as None (a seed
-    retired after diverging) is not evaluated and gets None."""
+    retired after diverging) is not evaluated and gets None; a seed whose action is not finite stops
+    there with return NaN (the trainer then retires it), before the simulator sees the action."""
     k = len(envs)
     returns, successes = [[] for _ in range(k)], [[] for _ in range(k)]
     episode = [episodes if env is None else 0 for env in envs]
@@ -29,6 +30,9 @@ def evaluate_members(agent: Agent, envs: list, episodes: int, seed_bases: list[i
         actions = agent.act(np.stack(obs), deterministic=True)
         for i, env in enumerate(envs):
             if episode[i] >= episodes:
+                continue
+            if not np.isfinite(actions[i]).all():  # a diverged policy: NaN result, the simulator never sees it
+                returns[i], successes[i], episode[i] = [float("nan")], [], episodes
                 continue
             obs[i], reward, terminated, truncated, info = env.step(actions[i])
             total[i] += float(reward)

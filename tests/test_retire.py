@@ -165,3 +165,29 @@ def test_a_simulator_failure_retires_its_seed_and_a_retired_env_is_never_stepped
     members[1].retired = True
     step_envs(members, np.zeros((3, 1)), 8, SEEDS)
     assert [m.env.calls for m in members] == [2, 1, 2]  # the retired env was stepped once, when it failed
+
+
+def test_an_exercise_keeps_the_seeds_that_finished_and_records_the_divergence(tmp_path, monkeypatch):
+    from roser_lib.exercises._ablation import ArmsRun, Budget
+
+    budget = Budget("smoke", 300, (0, 1, 2), 150)
+    arms = ArmsRun({"a": "sac", "b": "sac+er"}, {"smoke": budget, "book": budget, "full": budget})
+    _poison(monkeypatch, at=150)  # seed 1 of both arms
+    out = arms("smoke", tmp_path)
+    assert sorted(set(out["results"].seed)) == [0, 2]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary["diverged"]) == {"a", "b"} and "(seed 1)" in summary["diverged"]["a"]["1"]
+
+
+def test_a_policy_gone_nan_is_not_evaluated_in_the_simulator():
+    agent = Agent(_cfg(), 3, 1, 0.99, torch.device("cpu"), seeds=SEEDS)
+    envs = [make_env("gym:Pendulum-v1", s) for s in SEEDS]
+    full = evaluate_members(agent, envs, 1, [10, 11, 12])
+    for v in agent.actor.state_dict().values():
+        v[1:2] = float("nan")
+    stepped = []
+    step = envs[1].step
+    envs[1].step = lambda a: stepped.append(a) or step(a)
+    out = evaluate_members(agent, envs, 1, [10, 11, 12])
+    assert math.isnan(out[1]["eval_return"]) and not stepped
+    assert out[0] == full[0] and out[2] == full[2]

@@ -66,12 +66,20 @@ class ArmsRun:
     def __call__(self, mode: str, out_dir: Path) -> dict[str, Any]:
         from ..trainer import train
 
+        from ..safety import SeedsDiverged
+
         b, out_dir = self.budgets[check_mode(mode)], Path(out_dir)
-        configs, logs = self.configs(mode), []
+        configs, logs, diverged = self.configs(mode), [], {}
         for arm, cfg in configs.items():   # all seeds of an arm in one process (out_dir/arm/seed<k>/)
-            logs += [run.log for run in train(cfg, out_dir / arm, resume=False, progress=False, seeds=list(b.seeds))]
+            try:
+                runs = train(cfg, out_dir / arm, resume=False, progress=False, seeds=list(b.seeds))
+            except SeedsDiverged as err:  # a divergence is a result: keep the seeds that finished, say so
+                runs, diverged[arm] = err.runs, {str(s): why for s, why in err.errors.items()}
+                print(f"{arm}: {err} (the comparison then lacks those seeds)")
+            logs += [run.log for run in runs]
         results = pd.concat(logs, ignore_index=True)
         write_summary(out_dir, {"mode": mode, "arms": self.arms, "seeds": list(b.seeds), "steps": b.steps,
+                                "diverged": diverged,
                                 "final_eval_return": {f"{arm} seed{seed}": v for (arm, seed), v
                                                       in final_returns(results).items()}})
         return {"results": results, "configs": configs}
