@@ -30,6 +30,7 @@ import numpy as np
 import pandas as pd
 
 from roser_lib import paper, reference, results_table, stats, synergy
+from roser_lib.envs import DEFAULT_ACTION_REPEAT
 
 SCOPES = ("all", "locomotion", "manipulation")
 SCORES = {"max": "maximum evaluation return during training / 1000 (the paper's protocol)",
@@ -92,8 +93,14 @@ def study_design(study_file: str | Path) -> dict:
     needed = sorted({p for f in FINDINGS for p in f.weights} - set(spec["presets"]))
     if needed:
         raise ValueError(f"{path}: the findings need presets {needed}, absent from the study")
+    overrides = spec.get("overrides", {})
+    steps = spec.get("steps", overrides.get("run.total_agent_steps"))  # None: the scale's default
+    repeat = overrides.get("run.action_repeat")
+    env_steps = {e: None if steps is None else int(steps) * int(
+        repeat if repeat is not None else DEFAULT_ACTION_REPEAT[e.split(":", 1)[0]]) for e in spec["envs"]}
     return dict(name=spec["name"], presets=list(spec["presets"]), envs=list(spec["envs"]),
-                seeds=[int(s) for s in spec["seeds"]], categories=categories, file=str(path))
+                seeds=[int(s) for s in spec["seeds"]], categories=categories, file=str(path),
+                env_steps=env_steps)
 
 
 def scope_envs(design: dict, scope: str) -> list[str]:
@@ -145,6 +152,20 @@ def verdict(ci_low: float, ci_high: float, direction: int) -> str:
 
 
 # ------------------------------------------------------------------------ the paper's numbers
+def paper_horizon() -> dict:
+    """Where the paper's main-table numbers come from: its tasks, their suites and the env steps
+    each was trained for (its environment table; the main table reports the best evaluation
+    during that whole run)."""
+    tasks = paper.main_results()["task"].unique()
+    envs = paper.environments().set_index("task")
+    steps = envs.loc[tasks, "total_env_steps"].unique()
+    if len(steps) != 1:
+        raise ValueError(f"the paper's main-table tasks have several lengths {sorted(steps)}")
+    return dict(n_tasks=len(tasks), env_steps=int(steps[0]),
+                suites=list(dict.fromkeys(envs.loc[tasks, "suite"])),
+                task_ids=list(envs.loc[tasks, "task_id"]))
+
+
 def _paper_iqm(method: str, scope: str) -> float:
     s, _ = paper.paper_scores(True, None if scope == "all" else scope)
     return float(stats.aggregate_func("IQM")(s[method]))
@@ -158,7 +179,9 @@ def paper_numbers() -> pd.DataFrame:
     IQM(x)/IQM(y) - 1. ``paper_source`` says which table or sentence each comes from.
     """
     rows = []
-    main = "main table, normalised per the environment table; IQM over per-task means"
+    h = paper_horizon()
+    main = (f"main table (the paper's own tasks, best evaluation within {h['env_steps']:,} env steps), "
+            "normalised per the environment table; IQM over per-task means")
     for f in FINDINGS:
         for scope in SCOPES:
             row = dict(finding=f.id, scope=scope, paper=np.nan, paper_relative=np.nan,

@@ -147,12 +147,28 @@ def status_sentence(name: str = "cpu-dmc", root=None) -> str:
 
 
 def status_note(name: str = "cpu-dmc", root=None) -> str:
-    """The sentence a chapter puts beside the study's figures: partial or complete, and how much."""
+    """The sentences a chapter puts beside the study's figures: partial or complete, how much, and
+    what the paper's numbers beside ours were measured on (:func:`horizon_note`)."""
     v, s = status_values(name, root), status_sentence(name, root)
     if v["cells_done"] == v["cells_total"]:
-        return f"The study is complete: {s}."
+        return f"The study is complete: {s}. " + horizon_note(name, root)
     return (f"The study is partial: {s}. Its figures show finished cells only, and a finding's "
-            f"verdict waits until every cell of that finding is in.")
+            f"verdict waits until every cell of that finding is in. " + horizon_note(name, root))
+
+
+def horizon_note(name: str = "cpu-dmc", root=None) -> str:
+    """Why the paper's number beside ours compares signs, not sizes: other tasks, longer runs."""
+    design, h = load(name, root).design, findings.paper_horizon()
+    ours = sorted({s for s in design["env_steps"].values() if s is not None})
+    shared = sorted(set(h["task_ids"]) & {reference.task_name(e) for e in design["envs"]})
+    length = (f"{' / '.join(f'{s:,}' for s in ours)} env steps" if ours else
+              "the scale's default length")
+    ratio = (f", {h['env_steps'] / max(ours):g} times longer" if ours else "")
+    return (f"The paper's numbers beside ours come from its own {h['n_tasks']} tasks "
+            f"({', '.join(h['suites'])}; this study shares {len(shared) or 'none'} of them), each "
+            f"trained for {h['env_steps']:,} env steps{ratio} than this study's {length}: a verdict "
+            f"here says whether the paper's sign holds early in training on these tasks, not "
+            f"whether its number is right at its own horizon.")
 
 
 def rerun_commands(name: str = "cpu-dmc") -> str:

@@ -117,3 +117,22 @@ def test_complete_study_states_the_verdict_with_the_estimate(tmp_path):
 def test_unknown_finding_is_named():
     with pytest.raises(ValueError, match=r"finding 9 unknown; valid: \[1, 2, 3, 4, 5, 6, 7\]"):
         se.finding_evidence(9)
+
+
+def test_horizon_note_reads_both_lengths(tmp_path):
+    """The paper's column comes from its own tasks at its own length: the note says both lengths,
+    from the paper's environment table and the study file, and follows a change of either."""
+    from roser_lib import findings, paper
+    root = make_study(tmp_path)
+    h = findings.paper_horizon()
+    assert h["env_steps"] == int(paper.environments()["total_env_steps"].max())
+    assert h["n_tasks"] == paper.main_results()["task"].nunique()
+    note = se.horizon_note(NAME, root)
+    assert "the scale's default length" in note and f"{h['env_steps']:,} env steps" in note
+    assert "shares none" in note  # the synthetic study runs DMC tasks the paper does not
+    toml = root / "studies" / f"{NAME}.toml"
+    toml.write_text(toml.read_text() + 'steps = 25000\n[overrides]\n"run.action_repeat" = 4\n')
+    assert findings.study_design(toml)["env_steps"] == {e: 100_000 for e in ENVS}
+    note = se.horizon_note(NAME, root)
+    assert f"{h['env_steps'] / 100_000:g} times longer than this study's 100,000 env steps" in note
+    assert note in se.status_note(NAME, root)
