@@ -24,6 +24,11 @@ from roser_lib import findings, findings_figures, paper, plots, reference, stats
 
 SCORE_LABEL = "best evaluation return during training / 1000"
 RERUN = ("python -m roser_lib sweep studies/{name}.toml", "python -m roser_lib report {name}")
+# a verdict in words for the prose: how our runs stand against the paper's claim
+READING = {"reproduced": "agree with the paper's sign",
+           "refuted": "disagree with the paper: the interval lies on the other side of 0",
+           "inconclusive": "cannot tell the sign (the interval includes 0)",
+           "awaiting cells": "cannot say yet (cells missing)"}
 
 
 @dataclass
@@ -156,19 +161,26 @@ def status_note(name: str = "cpu-dmc", root=None) -> str:
             f"verdict waits until every cell of that finding is in. " + horizon_note(name, root))
 
 
-def horizon_note(name: str = "cpu-dmc", root=None) -> str:
-    """Why the paper's number beside ours compares signs, not sizes: other tasks, longer runs."""
+def horizon_values(name: str = "cpu-dmc", root=None) -> dict:
+    """The paper's main-table setting against this study's: tasks, shared tasks, env steps."""
     design, h = load(name, root).design, findings.paper_horizon()
     ours = sorted({s for s in design["env_steps"].values() if s is not None})
     shared = sorted(set(h["task_ids"]) & {reference.task_name(e) for e in design["envs"]})
-    length = (f"{' / '.join(f'{s:,}' for s in ours)} env steps" if ours else
-              "the scale's default length")
-    ratio = (f", {h['env_steps'] / max(ours):g} times longer" if ours else "")
-    return (f"The paper's numbers beside ours come from its own {h['n_tasks']} tasks "
-            f"({', '.join(h['suites'])}; this study shares {len(shared) or 'none'} of them), each "
-            f"trained for {h['env_steps']:,} env steps{ratio} than this study's {length}: a verdict "
-            f"here says whether the paper's sign holds early in training on these tasks, not "
-            f"whether its number is right at its own horizon.")
+    return dict(paper_tasks=h["n_tasks"], paper_suites=", ".join(h["suites"]),
+                paper_env_steps=h["env_steps"], env_steps=max(ours) if ours else None,
+                ratio=h["env_steps"] / max(ours) if ours else None, shared_tasks=len(shared))
+
+
+def horizon_note(name: str = "cpu-dmc", root=None) -> str:
+    """Why the paper's number beside ours compares signs, not sizes: other tasks, longer runs."""
+    v = horizon_values(name, root)
+    length = (f"{v['env_steps']:,} env steps" if v["env_steps"] else "the scale's default length")
+    ratio = f", {v['ratio']:g} times longer" if v["ratio"] else ""
+    return (f"The paper's numbers beside ours come from its own {v['paper_tasks']} tasks "
+            f"({v['paper_suites']}; this study shares {v['shared_tasks'] or 'none'} of them), each "
+            f"trained for {v['paper_env_steps']:,} env steps{ratio} than this study's {length}: a "
+            f"verdict here says whether the paper's sign holds early in training on these tasks, "
+            f"not whether its number is right at its own horizon.")
 
 
 def rerun_commands(name: str = "cpu-dmc") -> str:
@@ -346,7 +358,8 @@ def finding_evidence(finding_id: int, name: str = "cpu-dmc", root=None, reps=Non
                 "pre-registered rule is stated for the full grid).")
         verdict = "awaiting cells"
     text += " " + _paper_words(row)
-    values = dict(verdict=verdict, cells_in=int(need["finished"].sum()), cells_needed=len(need),
+    values = dict(verdict=verdict, reading=READING.get(verdict, READING["inconclusive"]),
+                  cells_in=int(need["finished"].sum()), cells_needed=len(need),
                   estimate=float(row["estimate"]), ci_low=float(row["ci_low"]),
                   ci_high=float(row["ci_high"]), paper=float(row["paper"]), claim=f.claim,
                   scope=f.primary_scope)

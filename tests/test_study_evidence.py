@@ -42,6 +42,7 @@ def test_empty_study_awaits_every_cell(tmp_path):
     ev = se.finding_evidence(1, NAME, root, reps=REPS)
     assert list(ev.figures) == ["awaits"]
     assert "awaits 4 of its 4 cells" in ev.text and ev.values["verdict"] == "awaiting cells"
+    assert ev.values["reading"] == "cannot say yet (cells missing)"
     for p in ("sac", "sac+os"):
         assert f"{p} on walker-walk, reacher-hard (0/{len(SEEDS)} seeds)" in ev.text
     assert "sac+r on" not in ev.text  # only the finding's own cells
@@ -95,7 +96,7 @@ def test_complete_study_states_the_verdict_with_the_estimate(tmp_path):
     ev = se.finding_evidence(1, NAME, root, reps=REPS)
     assert set(ev.figures) == {"curves", "scores"}
     assert panel_titles(ev.figures["scores"])[-1].startswith("all tasks")
-    assert ev.values["verdict"] == "reproduced"
+    assert ev.values["verdict"] == "reproduced" and ev.values["reading"] == "agree with the paper's sign"
     assert ev.values["estimate"] == pytest.approx(0.3, abs=0.03)
     assert f"= {ev.values['estimate']:+.3f}, 95% CI [" in ev.text and "**reproduced**" in ev.text
     assert "The paper's number for the same contrast" in ev.text and "awaits" not in ev.text
@@ -105,8 +106,10 @@ def test_complete_study_states_the_verdict_with_the_estimate(tmp_path):
     assert f"instead of the best: {final.final_estimate:+.3f}" in ev.text
     f4 = se.finding_evidence(4, NAME, root, reps=REPS)  # sac+os+rstar (0) far below sac+os+r
     assert f4.values["verdict"] == "refuted" and "**refuted**" in f4.text
+    assert f4.values["reading"].startswith("disagree with the paper")
     f6 = se.finding_evidence(6, NAME, root, reps=REPS)  # no effect
     assert f6.values["verdict"] == "inconclusive" and "includes 0" in f6.text
+    assert f6.values["reading"].startswith("cannot tell the sign")
     assert list(se.performance_profiles(NAME, root, REPS).figures) == ["profiles"]
     assert list(se.sign_map(NAME, root, REPS).figures) == ["sign_map"]
     assert set(se.interaction_matrix(NAME, root, REPS).figures) == {"os_r_corners", "findings_matrix"}
@@ -136,3 +139,5 @@ def test_horizon_note_reads_both_lengths(tmp_path):
     note = se.horizon_note(NAME, root)
     assert f"{h['env_steps'] / 100_000:g} times longer than this study's 100,000 env steps" in note
     assert note in se.status_note(NAME, root)
+    v = se.horizon_values(NAME, root)
+    assert v["ratio"] == h["env_steps"] / 100_000 and v["shared_tasks"] == 0
