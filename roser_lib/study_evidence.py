@@ -174,13 +174,17 @@ def horizon_values(name: str = "cpu-dmc", root=None) -> dict:
 def horizon_note(name: str = "cpu-dmc", root=None) -> str:
     """Why the paper's number beside ours compares signs, not sizes: other tasks, longer runs."""
     v = horizon_values(name, root)
-    length = (f"{v['env_steps']:,} env steps" if v["env_steps"] else "the scale's default length")
-    ratio = f", {v['ratio']:g} times longer" if v["ratio"] else ""
+    if v["ratio"] is None:
+        compared = "; this study runs its scale's default length"
+    else:
+        times = v["ratio"] if v["ratio"] >= 1 else 1 / v["ratio"]
+        compared = (f", {times:.3g} times {'longer' if v['ratio'] >= 1 else 'shorter'} than this "
+                    f"study's {v['env_steps']:,}")
     return (f"The paper's numbers beside ours come from its own {v['paper_tasks']} tasks "
             f"({v['paper_suites']}; this study shares {v['shared_tasks'] or 'none'} of them), each "
-            f"trained for {v['paper_env_steps']:,} env steps{ratio} than this study's {length}: a "
-            f"verdict here says whether the paper's sign holds early in training on these tasks, "
-            f"not whether its number is right at its own horizon.")
+            f"trained for {v['paper_env_steps']:,} env steps{compared}: a verdict here says whether "
+            f"the paper's sign holds at this study's length on these tasks, not whether its number "
+            f"is right at its own.")
 
 
 def rerun_commands(name: str = "cpu-dmc") -> str:

@@ -131,13 +131,16 @@ def test_horizon_note_reads_both_lengths(tmp_path):
     assert h["env_steps"] == int(paper.environments()["total_env_steps"].max())
     assert h["n_tasks"] == paper.main_results()["task"].nunique()
     note = se.horizon_note(NAME, root)
-    assert "the scale's default length" in note and f"{h['env_steps']:,} env steps" in note
+    assert "this study runs its scale's default length:" in note and f"{h['env_steps']:,} env steps" in note
     assert "shares none" in note  # the synthetic study runs DMC tasks the paper does not
     toml = root / "studies" / f"{NAME}.toml"
     toml.write_text(toml.read_text() + 'steps = 25000\n[overrides]\n"run.action_repeat" = 4\n')
     assert findings.study_design(toml)["env_steps"] == {e: 100_000 for e in ENVS}
     note = se.horizon_note(NAME, root)
-    assert f"{h['env_steps'] / 100_000:g} times longer than this study's 100,000 env steps" in note
+    assert f"{h['env_steps'] / 100_000:.3g} times longer than this study's 100,000:" in note
+    toml.write_text(toml.read_text().replace("steps = 25000", "steps = 2500000"))
+    assert f"{10_000_000 / h['env_steps']:.3g} times shorter" in se.horizon_note(NAME, root)
+    toml.write_text(toml.read_text().replace("steps = 2500000", "steps = 25000"))
     assert note in se.status_note(NAME, root)
     v = se.horizon_values(NAME, root)
     assert v["ratio"] == h["env_steps"] / 100_000 and v["shared_tasks"] == 0
