@@ -5,8 +5,10 @@ how far is each partial cell and what is left of it" from the files alone. Per c
 the agent steps its slowest seed has logged, the CPU time its process has spent (the run's own
 ``cpu_seconds`` log, which accumulates over resumed segments) and, for an unfinished cell, the CPU
 time left at the rate of its own learning phase so far (warm-up steps are cheap, so they are left
-out of the rate). A cell that has not started has no rate of its own: ``bench/study_budget.py``
-estimates those.
+out of the rate), and the wall-clock hours left at the agent steps per second of its latest
+segment (the logged ``steps_per_second``, evaluation included, on the machine and under the load
+that segment had: the number a session plan needs). A cell that has not started has no rate of
+its own: ``bench/study_budget.py`` estimates those.
 """
 from __future__ import annotations
 
@@ -19,16 +21,16 @@ import pandas as pd
 from .locks import LOCK_NAME, _pid_alive, read_lock
 from .study import Cell, StaleRunError, Study, cell_finished
 
-COLUMNS = ["preset", "env", "state", "steps", "total", "cpu_h", "cpu_h_left"]
+COLUMNS = ["preset", "env", "state", "steps", "total", "cpu_h", "cpu_h_left", "wall_h_left"]
 
 
-def _cpu_log(log_path: Path) -> pd.DataFrame:
-    """The ``cpu_seconds`` rows of a run's log (agent_step, value); empty when there is no log."""
+def _metric_log(log_path: Path, metric: str = "cpu_seconds") -> pd.DataFrame:
+    """The ``metric`` rows of a run's log (agent_step, value); empty when there is no log."""
     try:
         log = pd.read_csv(log_path, usecols=["metric", "agent_step", "value"])
     except (FileNotFoundError, ValueError, pd.errors.EmptyDataError):
         return pd.DataFrame(columns=["agent_step", "value"])
-    return log[log.metric == "cpu_seconds"][["agent_step", "value"]]
+    return log[log.metric == metric][["agent_step", "value"]]
 
 
 def _running(cell_dir: Path) -> str | None:
@@ -51,13 +53,16 @@ def cell_status(cell: Cell, study_dir: Path) -> dict:
         finished = cell_finished(cell, study_dir)
     except (StaleRunError, ValueError) as err:
         return {"preset": cell.preset, "env": cell.env, "state": f"cannot be reused: {err}", "steps": 0,
-                "total": total, "cpu_h": math.nan, "cpu_h_left": math.nan}
-    logs = [_cpu_log(cell.seed_dir(study_dir, s) / "log.csv") for s in cell.seeds]
+                "total": total, "cpu_h": math.nan, "cpu_h_left": math.nan, "wall_h_left": math.nan}
+    logs = [_metric_log(cell.seed_dir(study_dir, s) / "log.csv") for s in cell.seeds]
     steps = min((int(log.agent_step.max()) if len(log) else 0) for log in logs)
     cpu = max((float(log.value.iloc[-1]) if len(log) else 0.0) for log in logs)
     if finished:
-        state, steps, left = "done", total, 0.0
+        state, steps, left, wall_left = "done", total, 0.0, 0.0
     else:
+        sps = _metric_log(cell.seed_dir(study_dir, cell.seeds[0]) / "log.csv", "steps_per_second")
+        rate = float(sps.value.iloc[-1]) if len(sps) else math.nan  # the latest segment's steps/s
+        wall_left = (total - steps) / rate / 3600.0 if rate > 0 else math.nan
         state = _running(cell_dir) or ("failed" if (cell_dir / "error.txt").exists() else
                                        "partial" if steps > 0 else "absent")
         learning = logs[0][logs[0].agent_step > warmup] if len(logs[0]) else logs[0]
@@ -68,9 +73,9 @@ def cell_status(cell: Cell, study_dir: Path) -> dict:
         else:
             left = math.nan
         if state == "failed":
-            left = math.nan
+            left = wall_left = math.nan
     return {"preset": cell.preset, "env": cell.env, "state": state, "steps": steps, "total": total,
-            "cpu_h": cpu / 3600.0, "cpu_h_left": left}
+            "cpu_h": cpu / 3600.0, "cpu_h_left": left, "wall_h_left": wall_left}
 
 
 def study_status(study: Study, study_dir: str | Path) -> pd.DataFrame:
@@ -87,7 +92,9 @@ def format_status(study: Study, frame: pd.DataFrame) -> str:
                f"{counts.get('running', 0) + counts.get('running elsewhere', 0)} running, "
                f"{counts.get('partial', 0)} partial, {counts.get('failed', 0)} failed, "
                f"{counts.get('absent', 0)} not started; the started cells need about "
-               f"{started.cpu_h_left.sum():.1f} CPU-hours more at their own rates "
-               f"(steps: agent steps of the slowest seed; not-started cells: bench/study_budget.py)")
+               f"{started.cpu_h_left.sum():.1f} CPU-hours more at their own rates, the longest "
+               f"{started.wall_h_left.max() if len(started) else 0.0:.1f} wall-hours at its latest "
+               f"segment's speed (steps: agent steps of the slowest seed; not-started cells: "
+               f"bench/study_budget.py)")
     table = shown.to_string(index=False, float_format=lambda v: f"{v:.2f}", na_rep="-")
     return f"{table}\n{summary}"
