@@ -24,12 +24,16 @@ from .study import Cell, StaleRunError, Study, cell_finished
 COLUMNS = ["preset", "env", "state", "steps", "total", "cpu_h", "cpu_h_left", "wall_h_left"]
 
 
-def _metric_log(log_path: Path, metric: str = "cpu_seconds") -> pd.DataFrame:
-    """The ``metric`` rows of a run's log (agent_step, value); empty when there is no log."""
+def _read_log(log_path: Path) -> pd.DataFrame:
+    """A run's log (metric, agent_step, value), read once; empty when there is no log."""
     try:
-        log = pd.read_csv(log_path, usecols=["metric", "agent_step", "value"])
+        return pd.read_csv(log_path, usecols=["metric", "agent_step", "value"])
     except (FileNotFoundError, ValueError, pd.errors.EmptyDataError):
-        return pd.DataFrame(columns=["agent_step", "value"])
+        return pd.DataFrame(columns=["metric", "agent_step", "value"])
+
+
+def _metric_rows(log: pd.DataFrame, metric: str) -> pd.DataFrame:
+    """The ``metric`` rows of a log from :func:`_read_log` (agent_step, value)."""
     return log[log.metric == metric][["agent_step", "value"]]
 
 
@@ -54,13 +58,14 @@ def cell_status(cell: Cell, study_dir: Path) -> dict:
     except (StaleRunError, ValueError) as err:
         return {"preset": cell.preset, "env": cell.env, "state": f"cannot be reused: {err}", "steps": 0,
                 "total": total, "cpu_h": math.nan, "cpu_h_left": math.nan, "wall_h_left": math.nan}
-    logs = [_metric_log(cell.seed_dir(study_dir, s) / "log.csv") for s in cell.seeds]
+    full = [_read_log(cell.seed_dir(study_dir, s) / "log.csv") for s in cell.seeds]
+    logs = [_metric_rows(log, "cpu_seconds") for log in full]
     steps = min((int(log.agent_step.max()) if len(log) else 0) for log in logs)
     cpu = max((float(log.value.iloc[-1]) if len(log) else 0.0) for log in logs)
     if finished:
         state, steps, left, wall_left = "done", total, 0.0, 0.0
     else:
-        sps = _metric_log(cell.seed_dir(study_dir, cell.seeds[0]) / "log.csv", "steps_per_second")
+        sps = _metric_rows(full[0], "steps_per_second")
         rate = float(sps.value.iloc[-1]) if len(sps) else math.nan  # the latest segment's steps/s
         wall_left = (total - steps) / rate / 3600.0 if rate > 0 else math.nan
         state = _running(cell_dir) or ("failed" if (cell_dir / "error.txt").exists() else

@@ -37,8 +37,8 @@ def test_each_cell_gets_its_state_steps_and_cpu_time(grid):
     assert partial.cpu_h > 0 and 0 < partial.cpu_h_left < 10 * partial.cpu_h  # 100 of 400 steps left
     assert math.isnan(frame.cpu_h_left.iloc[2]) and math.isnan(frame.cpu_h_left.iloc[3])
     # wall time left at the segment's own logged speed: 100 steps at steps_per_second
-    from roser_lib.study_status import _metric_log
-    sps = _metric_log(partial_dir(study, root) / "log.csv", "steps_per_second").value.iloc[-1]
+    from roser_lib.study_status import _metric_rows, _read_log
+    sps = _metric_rows(_read_log(partial_dir(study, root) / "log.csv"), "steps_per_second").value.iloc[-1]
     assert done.wall_h_left == 0 and partial.wall_h_left == pytest.approx(100 / sps / 3600)
     assert math.isnan(frame.wall_h_left.iloc[2]) and math.isnan(frame.wall_h_left.iloc[3])
 
