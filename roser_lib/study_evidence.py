@@ -1,4 +1,5 @@
-"""What a chapter shows of a study: its status, each finding's evidence, the study-wide figures.
+"""What a chapter shows of a study: its status and each finding's evidence (the study-wide
+views, profiles, corners, sign map and agreement table, are in :mod:`roser_lib.study_overview`).
 
 Why: the chapters read ``data/runs/<name>/`` while the study is still running, so every function
 here works on an empty, a partial and a complete study, and says in words which cells it still
@@ -20,7 +21,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from roser_lib import findings, findings_figures, paper, plots, reference, stats
+from roser_lib import findings, paper, plots, reference, stats
 
 SCORE_LABEL = "best evaluation return during training / 1000"
 RERUN = ("python -m roser_lib sweep studies/{name}.toml", "python -m roser_lib report {name}")
@@ -191,7 +192,7 @@ def rerun_commands(name: str = "cpu-dmc") -> str:
     return "\n".join(c.format(name=name) for c in RERUN)
 
 
-def _awaiting(g: pd.DataFrame) -> list[str]:
+def awaiting_cells(g: pd.DataFrame) -> list[str]:
     """The unfinished cells in words, one item per preset and finished-seed count:
     ``"sac on walker-walk, cheetah-run (0/5 seeds)"``."""
     todo = g[~g["finished"]]
@@ -199,7 +200,7 @@ def _awaiting(g: pd.DataFrame) -> list[str]:
             for (p, k), d in todo.groupby(["preset", "seeds_finished"], sort=False)]
 
 
-def _awaits_figure(g: pd.DataFrame, title: str):
+def awaits_figure(g: pd.DataFrame, title: str):
     """The cells a figure needs, coloured by finished seeds: what a figure shows until its data are in."""
     plots.set_style()
     grid = _preset_by_task(g, "seeds_finished")
@@ -223,7 +224,7 @@ def _awaits_figure(g: pd.DataFrame, title: str):
 
 # ------------------------------------------------------------------------------- the findings
 @lru_cache(maxsize=8)
-def _tables(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
+def finding_tables(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
     """``findings.compute_findings`` and ``per_task_contrasts`` of the study's runs (none yet:
     every row inconclusive with its missing cells, as the rule says)."""
     return (findings.findings_of_runs(data.runs, data.design, data.reps, data.seed),
@@ -231,7 +232,7 @@ def _tables(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
 
 
 def findings_table(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> pd.DataFrame:
-    return _tables(load(name, root, reps, seed))[0]
+    return finding_tables(load(name, root, reps, seed))[0]
 
 
 def _finding(finding_id: int) -> findings.Finding:
@@ -332,7 +333,7 @@ def finding_evidence(finding_id: int, name: str = "cpu-dmc", root=None, reps=Non
     every task with finished cells, and the verdict sentence (or the cells it awaits) beside the
     paper's number for the same contrast."""
     f, data = _finding(finding_id), load(name, root, reps, seed)
-    table, _ = _tables(data)
+    table, _ = finding_tables(data)
     row = table[(table["finding"] == f.id) & (table["scope"] == f.primary_scope)].iloc[0]
     g = grid_status(name, root)
     scope = findings.scope_envs(data.design, f.primary_scope)
@@ -350,8 +351,8 @@ def finding_evidence(finding_id: int, name: str = "cpu-dmc", root=None, reps=Non
         figures["scores"] = _scores_figure(data, _finished_only(data.runs, need), presets,
                                            done_envs, complete, f)
     if not complete:
-        figures["awaits"] = _awaits_figure(need, f"Finding {f.id}: the cells it needs")
-    awaiting = _awaiting(need)
+        figures["awaits"] = awaits_figure(need, f"Finding {f.id}: the cells it needs")
+    awaiting = awaiting_cells(need)
     if complete:
         text = _verdict_words(row, f)
         verdict = row["verdict"]
@@ -368,93 +369,3 @@ def finding_evidence(finding_id: int, name: str = "cpu-dmc", root=None, reps=Non
                   ci_high=float(row["ci_high"]), paper=float(row["paper"]), claim=f.claim,
                   scope=f.primary_scope)
     return Shown(figures, text, values, awaiting)
-
-
-# ------------------------------------------------------------------- the study-wide figures
-def _complete_arrays(data: StudyData, g: pd.DataFrame) -> dict:
-    """``{display name: (seeds, tasks) max scores}`` of the presets with every cell finished."""
-    ok = [p for p in data.design["presets"] if g[g["preset"] == p]["finished"].all()]
-    arrays = findings.score_arrays(data.runs, ok, data.design["envs"], data.design["seeds"])
-    return {plots.display_name(p): a for p, a in arrays.items()}
-
-
-def _partial_text(what: str, g: pd.DataFrame) -> str:
-    aw = _awaiting(g)
-    return (f"{what} awaits {int((~g['finished']).sum())} of {len(g)} cells"
-            + (": " + "; ".join(aw) if len(aw) <= 9 else "; the study's status table lists them")
-            + ".")
-
-
-def performance_profiles(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> Shown:
-    """Performance profiles (runs, max score) of every variant whose cells are all finished."""
-    data, g = load(name, root, reps, seed), grid_status(name, root)
-    arrays = _complete_arrays(data, g)
-    text = ("" if g["finished"].all() else _partial_text("The profile of every variant", g) + " ")
-    if not arrays:
-        return Shown({"awaits": _awaits_figure(g, "Performance profiles: the cells they need")},
-                     text + "No variant has all its cells yet, so no profile is drawn.",
-                     awaiting=_awaiting(g))
-    fig = findings_figures.profiles_figure(arrays, data.reps, data.seed)
-    plt.close(fig)
-    return Shown({"profiles": fig}, text + f"Profiles drawn for {', '.join(arrays)}.",
-                 dict(n_variants=len(arrays)), _awaiting(g))
-
-
-def interaction_matrix(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> Shown:
-    """The OS x R corners with their interaction (finding 3) and every finding's contrast by
-    scope (the findings matrix), each once its cells are in."""
-    data, g = load(name, root, reps, seed), grid_status(name, root)
-    table, _ = _tables(data)
-    figs, parts = {}, []
-    corners = findings_figures.corners_figure(_complete_arrays(data, g), table, data.reps, data.seed)
-    face = g[g["preset"].isin(["sac", "sac+os", "sac+r", "sac+os+r"])]
-    if corners is not None:
-        figs["os_r_corners"] = corners
-    else:
-        figs["os_r_awaits"] = _awaits_figure(face, "The OS x R corners: the cells they need")
-        parts.append(_partial_text("The OS x R face", face))
-    matrix = findings_figures.findings_matrix_figure(table)
-    n = int(np.isfinite(table["estimate"].astype(float)).sum())
-    if matrix is not None:
-        figs["findings_matrix"] = matrix
-    parts.append(f"{n} of {len(table)} finding x scope rows have all their cells and an estimate"
-                 + ("." if n else "; the findings matrix is drawn once one has."))
-    for fig in figs.values():
-        plt.close(fig)
-    return Shown(figs, " ".join(parts), dict(rows_estimated=n, rows_total=len(table)),
-                 _awaiting(face))
-
-
-def sign_map(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> Shown:
-    """Per-task sign of each finding's contrast (findings whose cells are all finished)."""
-    data, g = load(name, root, reps, seed), grid_status(name, root)
-    _, per_task = _tables(data)
-    shown = sorted(set(per_task["finding"])) if len(per_task) else []
-    waiting = [f.id for f in findings.FINDINGS if f.id not in shown]
-    text = (f"Per-task signs for findings {shown}." if shown else "No finding has all its cells "
-            "yet, so no per-task sign is drawn.")
-    if waiting:
-        text += f" Findings {waiting} await cells ({status_sentence(name, root)})."
-    if not shown:
-        return Shown({"awaits": _awaits_figure(g, "Per-task sign map: the cells it needs")}, text,
-                     dict(n_findings=0), _awaiting(g))
-    fig = findings_figures.sign_map_figure(per_task, data.design["envs"])
-    plt.close(fig)
-    return Shown({"sign_map": fig}, text, dict(n_findings=len(shown)), _awaiting(g))
-
-
-def agreement_table(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> pd.DataFrame:
-    """Each finding's primary row: our estimate and verdict beside the paper's number, and
-    whether the two agree (``awaits cells`` until the finding's cells are in)."""
-    table = findings_table(name, root, reps, seed)
-    out = table[table["primary"]].copy()
-
-    def words(r):
-        if not np.isfinite(r["estimate"]):
-            return "awaits cells"
-        return {"reproduced": "agrees", "refuted": "disagrees"}.get(r["verdict"], "cannot tell")
-
-    out["our runs"] = out.apply(words, axis=1)
-    out["verdict"] = out["verdict"].where(out["our runs"] != "awaits cells", "awaits cells")
-    return out[["finding", "claim", "scope", "estimate", "ci_low", "ci_high", "verdict", "paper",
-                "our runs"]].reset_index(drop=True)

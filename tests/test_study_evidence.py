@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from roser_lib import study_evidence as se
+from roser_lib import study_overview as so
 from test_findings import ENVS, PRESETS, SEEDS, synthetic
 
 REPS = 200
@@ -49,11 +50,11 @@ def test_empty_study_awaits_every_cell(tmp_path):
     assert "The paper's number for the same contrast: +" in ev.text  # OS helps in the paper
     f2 = se.finding_evidence(2, NAME, root, reps=REPS)  # primary scope locomotion: 2 cells
     assert "awaits 2 of its 2 cells" in f2.text and "reacher-hard" not in f2.text
-    for shown, key in ((se.performance_profiles(NAME, root, REPS), "awaits"),
-                       (se.sign_map(NAME, root, REPS), "awaits"),
-                       (se.interaction_matrix(NAME, root, REPS), "os_r_awaits")):
+    for shown, key in ((so.performance_profiles(NAME, root, REPS), "awaits"),
+                       (so.sign_map(NAME, root, REPS), "awaits"),
+                       (so.interaction_matrix(NAME, root, REPS), "os_r_awaits")):
         assert list(shown.figures) == [key] and "await" in shown.text
-    assert set(se.agreement_table(NAME, root, REPS)["our runs"]) == {"awaits cells"}
+    assert set(so.agreement_table(NAME, root, REPS)["our runs"]) == {"awaits cells"}
 
 
 def test_partial_study_plots_only_finished_cells(tmp_path):
@@ -110,10 +111,10 @@ def test_complete_study_states_the_verdict_with_the_estimate(tmp_path):
     f6 = se.finding_evidence(6, NAME, root, reps=REPS)  # no effect
     assert f6.values["verdict"] == "inconclusive" and "includes 0" in f6.text
     assert f6.values["reading"].startswith("cannot tell the sign")
-    assert list(se.performance_profiles(NAME, root, REPS).figures) == ["profiles"]
-    assert list(se.sign_map(NAME, root, REPS).figures) == ["sign_map"]
-    assert set(se.interaction_matrix(NAME, root, REPS).figures) == {"os_r_corners", "findings_matrix"}
-    agree = se.agreement_table(NAME, root, REPS).set_index("finding")["our runs"]
+    assert list(so.performance_profiles(NAME, root, REPS).figures) == ["profiles"]
+    assert list(so.sign_map(NAME, root, REPS).figures) == ["sign_map"]
+    assert set(so.interaction_matrix(NAME, root, REPS).figures) == {"os_r_corners", "findings_matrix"}
+    agree = so.agreement_table(NAME, root, REPS).set_index("finding")["our runs"]
     assert agree[1] == "agrees" and agree[4] == "disagrees" and agree[6] == "cannot tell"
 
 

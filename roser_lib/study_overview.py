@@ -1,0 +1,109 @@
+"""The study-wide views a chapter shows (chapters 5 and 6): performance profiles, the OS x R
+corners with the findings matrix, the per-task sign map and the agreement table.
+
+Like :mod:`roser_lib.study_evidence` (which loads the study and gives each finding's evidence),
+every function works on an empty, a partial and a complete study: a view is drawn from the
+variants or findings whose cells are all finished, and says in words which cells it still awaits.
+The figures themselves come from :mod:`roser_lib.findings_figures`, the code that writes the
+report's ``figures/*.png``::
+
+    study_overview.performance_profiles().show()
+"""
+from __future__ import annotations
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from roser_lib import findings, findings_figures, plots
+from roser_lib.study_evidence import (Shown, StudyData, awaiting_cells, awaits_figure, findings_table,
+                                      finding_tables, grid_status, load, status_sentence)
+
+
+def _complete_arrays(data: StudyData, g: pd.DataFrame) -> dict:
+    """``{display name: (seeds, tasks) max scores}`` of the presets with every cell finished."""
+    ok = [p for p in data.design["presets"] if g[g["preset"] == p]["finished"].all()]
+    arrays = findings.score_arrays(data.runs, ok, data.design["envs"], data.design["seeds"])
+    return {plots.display_name(p): a for p, a in arrays.items()}
+
+
+def _partial_text(what: str, g: pd.DataFrame) -> str:
+    aw = awaiting_cells(g)
+    return (f"{what} awaits {int((~g['finished']).sum())} of {len(g)} cells"
+            + (": " + "; ".join(aw) if len(aw) <= 9 else "; the study's status table lists them")
+            + ".")
+
+
+def performance_profiles(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> Shown:
+    """Performance profiles (runs, max score) of every variant whose cells are all finished."""
+    data, g = load(name, root, reps, seed), grid_status(name, root)
+    arrays = _complete_arrays(data, g)
+    text = ("" if g["finished"].all() else _partial_text("The profile of every variant", g) + " ")
+    if not arrays:
+        return Shown({"awaits": awaits_figure(g, "Performance profiles: the cells they need")},
+                     text + "No variant has all its cells yet, so no profile is drawn.",
+                     awaiting=awaiting_cells(g))
+    fig = findings_figures.profiles_figure(arrays, data.reps, data.seed)
+    plt.close(fig)
+    return Shown({"profiles": fig}, text + f"Profiles drawn for {', '.join(arrays)}.",
+                 dict(n_variants=len(arrays)), awaiting_cells(g))
+
+
+def interaction_matrix(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> Shown:
+    """The OS x R corners with their interaction (finding 3) and every finding's contrast by
+    scope (the findings matrix), each once its cells are in."""
+    data, g = load(name, root, reps, seed), grid_status(name, root)
+    table, _ = finding_tables(data)
+    figs, parts = {}, []
+    corners = findings_figures.corners_figure(_complete_arrays(data, g), table, data.reps, data.seed)
+    face = g[g["preset"].isin(["sac", "sac+os", "sac+r", "sac+os+r"])]
+    if corners is not None:
+        figs["os_r_corners"] = corners
+    else:
+        figs["os_r_awaits"] = awaits_figure(face, "The OS x R corners: the cells they need")
+        parts.append(_partial_text("The OS x R face", face))
+    matrix = findings_figures.findings_matrix_figure(table)
+    n = int(np.isfinite(table["estimate"].astype(float)).sum())
+    if matrix is not None:
+        figs["findings_matrix"] = matrix
+    parts.append(f"{n} of {len(table)} finding x scope rows have all their cells and an estimate"
+                 + ("." if n else "; the findings matrix is drawn once one has."))
+    for fig in figs.values():
+        plt.close(fig)
+    return Shown(figs, " ".join(parts), dict(rows_estimated=n, rows_total=len(table)),
+                 awaiting_cells(face))
+
+
+def sign_map(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> Shown:
+    """Per-task sign of each finding's contrast (findings whose cells are all finished)."""
+    data, g = load(name, root, reps, seed), grid_status(name, root)
+    _, per_task = finding_tables(data)
+    shown = sorted(set(per_task["finding"])) if len(per_task) else []
+    waiting = [f.id for f in findings.FINDINGS if f.id not in shown]
+    text = (f"Per-task signs for findings {shown}." if shown else "No finding has all its cells "
+            "yet, so no per-task sign is drawn.")
+    if waiting:
+        text += f" Findings {waiting} await cells ({status_sentence(name, root)})."
+    if not shown:
+        return Shown({"awaits": awaits_figure(g, "Per-task sign map: the cells it needs")}, text,
+                     dict(n_findings=0), awaiting_cells(g))
+    fig = findings_figures.sign_map_figure(per_task, data.design["envs"])
+    plt.close(fig)
+    return Shown({"sign_map": fig}, text, dict(n_findings=len(shown)), awaiting_cells(g))
+
+
+def agreement_table(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> pd.DataFrame:
+    """Each finding's primary row: our estimate and verdict beside the paper's number, and
+    whether the two agree (``awaits cells`` until the finding's cells are in)."""
+    table = findings_table(name, root, reps, seed)
+    out = table[table["primary"]].copy()
+
+    def words(r):
+        if not np.isfinite(r["estimate"]):
+            return "awaits cells"
+        return {"reproduced": "agrees", "refuted": "disagrees"}.get(r["verdict"], "cannot tell")
+
+    out["our runs"] = out.apply(words, axis=1)
+    out["verdict"] = out["verdict"].where(out["our runs"] != "awaits cells", "awaits cells")
+    return out[["finding", "claim", "scope", "estimate", "ci_low", "ci_high", "verdict", "paper",
+                "our runs"]].reset_index(drop=True)
