@@ -28,7 +28,7 @@ import math
 import re
 import time
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import pandas as pd
@@ -90,6 +90,11 @@ class Cell:
 
     def seed_dir(self, study_dir: Path, seed: int) -> Path:
         return self.dir(study_dir) / f"seed{seed}"
+
+    def with_seeds(self, seeds) -> "Cell":
+        """The same cell restricted to ``seeds`` (``sweep --seeds``): its seeds train and finish as
+        a group of their own, in the same folders, while the cell counts as done only with all."""
+        return replace(self, configs=tuple(c for c in self.configs if c.run.seed in set(seeds)))
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,7 @@
     python -m roser_lib sweep studies/NAME.toml [--backend local|slurm|submitit-local] [-j N]
                               [--collect-only | --status] [--root DIR] [--steps N]
                               [--set KEY=VALUE ...] [--slurm KEY=VALUE ...] [--no-wait]
+                              [--presets P ...] [--envs E ...] [--seeds S ...]
 
 The study file format is in :mod:`roser_lib.study` and ``data/runs/README.md``. Without a file,
 the flag form ``--study NAME --presets ... --envs ... --seeds ... [--scale S]`` describes the same
@@ -14,6 +15,13 @@ their checkpoints), failing cells are recorded in their ``error.txt`` while the 
 every cell is finished, 1 when some failed or are unfinished, 2 for bad input, 130/143 when a
 signal stopped it (after the running cell's checkpoint; the same command resumes). ``--status``
 trains nothing and prints where each cell stands (:mod:`roser_lib.study_status`).
+
+With a study file, ``--presets``/``--envs`` pick the cells that run now and ``--seeds`` the seeds
+of each: a cell too long for one sitting can run as seed groups, side by side (each process under
+its own ``--root``, since a cell's checkpoint and lock are its folder's) or one after another,
+and ``scripts/publish_cells.py --work ROOT ...`` assembles the cell from the finished seeds of
+every root. A K-seed group equals those seeds trained in any other grouping, to float rounding
+(``tests/test_vectorised.py``); each seed's manifest records the group it trained in.
 """
 from __future__ import annotations
 
@@ -52,14 +60,33 @@ def select(study: Study, presets: list[str] | None, envs: list[str] | None) -> s
     return {(p, e) for p in (presets or study.presets) for e in (envs or study.envs)}
 
 
-def plan(study: Study, study_dir: Path, only: set[tuple[str, str]] | None = None) -> tuple[list, list]:
+def select_seeds(study: Study, seeds: list[int] | None) -> list[int] | None:
+    """The seeds a study file's ``--seeds`` picks (None: all), checked against the file's."""
+    if not seeds:
+        return None
+    bad = [s for s in seeds if s not in study.seeds]
+    if bad:
+        raise ValueError(f"--seeds {bad} not in study {study.name!r}; valid choices: "
+                         f"{', '.join(map(str, study.seeds))}")
+    return list(dict.fromkeys(seeds))
+
+
+def plan(study: Study, study_dir: Path, only: set[tuple[str, str]] | None = None,
+         seeds: list[int] | None = None) -> tuple[list, list]:
     """Split the cells into (finished, to run); a stale or damaged run anywhere stops the sweep here.
-    With ``only``, cells outside it are left out of the to-run list (finished ones still count)."""
+    With ``only``, cells outside it are left out of the to-run list (finished ones still count).
+    With ``seeds``, a to-run cell is restricted to them (:meth:`Cell.with_seeds`), and one whose
+    chosen seeds are all finished is not run again."""
     cells = study.cells()
     done, todo, problems = [], [], []
     for cell in cells:
         try:
-            (done if cell_finished(cell, study_dir) else todo).append(cell)
+            if cell_finished(cell, study_dir):
+                done.append(cell)
+            elif seeds is None:
+                todo.append(cell)
+            elif not cell_finished(part := cell.with_seeds(seeds), study_dir):
+                todo.append(part)
         except StaleRunError as err:
             problems.append(f"{err} (the study's config changed)")
         except ValueError as err:  # a corrupt manifest or truncated log: a person must look at it
@@ -75,14 +102,15 @@ def plan(study: Study, study_dir: Path, only: set[tuple[str, str]] | None = None
 def run_study(study: Study, root: str | Path | None = None, backend: str = "local", workers: int = 1,
               collect_only: bool = False, slurm: dict | None = None, wait_for_jobs: bool = True,
               command: str | None = None, collection_command: str | None = None,
-              only: set[tuple[str, str]] | None = None) -> int:
+              only: set[tuple[str, str]] | None = None, seeds: list[int] | None = None) -> int:
     """Run and collect a study; return the exit status (0 all finished, 1 otherwise). ``only``
-    (from :func:`select`) restricts which unfinished cells run; the exit status still counts all."""
+    (from :func:`select`) restricts which unfinished cells run, ``seeds`` (from
+    :func:`select_seeds`) which of their seeds; the exit status still counts whole cells."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; valid choices: {', '.join(BACKENDS)}")
     study_dir = Path(root or default_root()) / study.name
     command = command or regenerate_command(study)
-    done, todo = plan(study, study_dir, only)
+    done, todo = plan(study, study_dir, only, seeds)
     if not collect_only:
         validate_envs(study, todo)
     failures, elsewhere = [], []
@@ -90,7 +118,8 @@ def run_study(study: Study, root: str | Path | None = None, backend: str = "loca
         jobs = [CellJob(cell, str(study_dir), backend) for cell in todo]
         print(f"study {study.name}: {len(done)} of {len(study.cells())} cells finished, "
               f"{len(jobs)} to run on {backend}" + (f" (-j {workers})" if backend != "slurm" else "")
-              + (" (the cells selected)" if only is not None else ""), file=sys.stderr)
+              + (" (the cells selected)" if only is not None else "")
+              + (f" (seeds {', '.join(map(str, seeds))} of each)" if seeds else ""), file=sys.stderr)
         # the bar covers the selection: finished cells outside it would start it part-full
         shown = done if only is None else [c for c in done if (c.preset, c.env) in only]
         with StudyProgress(shown + todo, study_dir, {c.label for c in shown}, desc=f"study {study.name}") as progress:
@@ -161,12 +190,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--slurm", action="append", metavar="KEY=VALUE",
                    help="submitit/Slurm parameter (timeout_min=600, partition=gpu, ...), repeatable")
     p.add_argument("--no-wait", action="store_true", help="slurm: submit and exit; rerun the command to collect")
-    flags = p.add_argument_group("flag form (instead of a study file); with a file, --presets and --envs "
-                                 "pick which of its cells run now")
+    flags = p.add_argument_group("flag form (instead of a study file); with a file, --presets, --envs and "
+                                 "--seeds pick which of its cells and seeds run now")
     flags.add_argument("--study", help="study name")
     flags.add_argument("--presets", nargs="+", help="with a study file: run only these of its presets")
     flags.add_argument("--envs", nargs="+", help="with a study file: run only these of its envs")
-    flags.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    flags.add_argument("--seeds", nargs="+", type=int, default=None,
+                       help="flag form: the study's seeds (default 0 1 2); with a file: train only these "
+                            "of each cell now (a second process on the same cell needs its own --root)")
     flags.add_argument("--scale", default="demo")
     return p
 
@@ -188,7 +219,7 @@ def study_from_args(args) -> Study:
         return load_study(args.study_file).with_changes(steps=args.steps, overrides=overrides, slurm=slurm)
     if not (args.study and args.presets and args.envs):
         raise ValueError("give a study file (studies/NAME.toml) or all of --study, --presets and --envs")
-    return Study(args.study, args.scale, tuple(args.presets), tuple(args.envs), tuple(args.seeds), args.steps,
+    return Study(args.study, args.scale, tuple(args.presets), tuple(args.envs), tuple(args.seeds or (0, 1, 2)), args.steps,
                  overrides, slurm)
 
 
@@ -200,13 +231,14 @@ def main(argv: list[str] | None = None) -> int:
         extras = ([f"--steps={args.steps}"] if args.steps is not None else []) + [f"--set={p}" for p in args.set or []]
         command = regenerate_command(study, extras)
         only = select(study, args.presets, args.envs) if args.study_file else None
+        seeds = select_seeds(study, args.seeds) if args.study_file else None
         if args.status:
             from .study_status import format_status, study_status
 
             print(format_status(study, study_status(study, Path(args.root or default_root()) / study.name)))
             return 0
         return run_study(study, root=args.root, backend=args.backend, workers=args.jobs,
-                         collect_only=args.collect_only, only=only,
+                         collect_only=args.collect_only, only=only, seeds=seeds,
                          wait_for_jobs=not args.no_wait, command=command,
                          collection_command=f"{PREFIX} {shlex.join(argv)}")
     except Interrupted as stop:  # the cell wrote its checkpoint: the same command resumes it

@@ -119,8 +119,9 @@ def load_checkpoint(path: Path, configs: list[Config], seeds: list[int]) -> dict
         raise ValueError(f"{path} is not a readable roser_lib checkpoint ({type(err).__name__}: "
                          f"{err})") from err
     if list(saved_seeds) != list(seeds):
-        raise ValueError(f"{path} was written by a different config: it holds seeds {list(saved_seeds)}, not "
-                         f"{list(seeds)}; use another --out or resume=False")
+        raise ValueError(f"{path} was written for seeds {list(saved_seeds)}, not {list(seeds)}: a checkpoint "
+                         f"resumes only the seeds it was written with (sweep: the same --seeds; other seeds "
+                         f"of the cell need another --root), or use another --out or resume=False")
     if saved_configs != [c.to_dict() for c in configs]:
         raise ValueError(f"{path} was written by a different config; use another --out or resume=False")
     return ckpt

@@ -1,52 +1,89 @@
-"""Copy a study's finished cells from a working root into the committed results, then collect.
+"""Copy a study's finished cells from working roots into the committed results, then collect.
 
 A long study runs under a scratch root (``sweep studies/X.toml --root runs/work``) so that no
 half-written cell is ever inside ``data/``. This copies each cell whose every seed is finished
-(``roser_lib.study.cell_finished``: manifest of the current config, log at the full step count,
+(``roser_lib.study.seed_state``: manifest of the current config, log at the full step count,
 all values finite) into ``data/runs/<study>/cells/``: per seed ``config.json``, ``log.csv`` and
-``manifest.json``, and the cell's ``cell.json`` (checkpoints and ``agent.pt`` stay behind). Each
-file is written atomically. Then the study is collected there (``results.csv``, ``manifest.json``),
-with the files' own commits and timings kept, and a committed ``findings.csv`` is recomputed.
-Unfinished cells are listed and left alone.
+``manifest.json``, and the cell's ``cell.json`` when one root trained all its seeds (checkpoints
+and ``agent.pt`` stay behind). Each file is written atomically. Then the study is collected there
+(``results.csv``, ``manifest.json``), with the files' own commits and timings kept, and a
+committed ``findings.csv`` is recomputed. Unfinished cells are listed and left alone.
+
+A cell may be assembled from several roots (``--work A B``): each seed is taken from the first
+root where it is finished, so seed groups trained side by side (``sweep --seeds 0 1 --root A``,
+``--seeds 2 3 4 --root B``) or in different sittings make one cell. ``--stage DIR`` keeps the
+finished seeds of cells that are not complete yet in ``DIR`` (committed, outside ``data/``, so a
+machine whose scratch root does not survive loses no finished seed); give ``DIR`` again as a
+``--work`` root next time, and a published cell's staged seeds are removed from it.
 
     .venv/bin/python scripts/publish_cells.py studies/cpu-dmc.toml --work runs/work
+    .venv/bin/python scripts/publish_cells.py studies/cpu-dmc.toml --work runs/a runs/b studies/staged \
+        --stage studies/staged
 """
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 from pathlib import Path
 
 from roser_lib.provenance import atomic_write_bytes
-from roser_lib.study import cell_finished, collect, default_root, load_study
+from roser_lib.study import Cell, cell_finished, collect, default_root, load_study, read_json, seed_state
 from roser_lib.sweep import regenerate_command
 
 SEED_FILES = ("config.json", "log.csv", "manifest.json")
 
 
-def publish(study_file: str, work: Path, dest_root: Path) -> tuple[list[str], list[str]]:
+def finished_sources(cell: Cell, roots: list[Path]) -> dict[int, Path]:
+    """``{seed: study dir of the first root where that seed is finished}``."""
+    found = {}
+    for seed, cfg in zip(cell.seeds, cell.configs):
+        for root in roots:
+            if seed_state(cell.seed_dir(root, seed), cfg) == "done":
+                found[seed] = root
+                break
+    return found
+
+
+def _copy_seed(cell: Cell, seed: int, src: Path, dest: Path) -> None:
+    for name in SEED_FILES:
+        atomic_write_bytes(cell.seed_dir(dest, seed) / name, (cell.seed_dir(src, seed) / name).read_bytes())
+
+
+def publish(study_file: str, work: Path | list[Path], dest_root: Path,
+            stage: Path | None = None) -> tuple[list[str], list[str]]:
     study = load_study(study_file)
-    src, dest = work / study.name, dest_root / study.name
+    works = [work] if isinstance(work, (str, Path)) else list(work)
+    roots = [Path(w) / study.name for w in works]
+    dest = dest_root / study.name
+    staged = Path(stage) / study.name if stage is not None else None
     copied, waiting = [], []
     for cell in study.cells():
-        if not cell_finished(cell, src):
+        sources = finished_sources(cell, roots)
+        if len(sources) < len(cell.seeds):
             waiting.append(cell.label)
+            for seed, src in sources.items() if staged is not None else ():
+                if src != staged:  # a finished seed of an incomplete cell: keep it beyond this sitting
+                    _copy_seed(cell, seed, src, staged)
             continue
-        if cell_finished(cell, dest):
-            continue
-        for seed in cell.seeds:
-            for name in SEED_FILES:
-                atomic_write_bytes(cell.seed_dir(dest, seed) / name, (cell.seed_dir(src, seed) / name).read_bytes())
-        record = cell.dir(src) / "cell.json"
-        if record.exists():
-            atomic_write_bytes(cell.dir(dest) / "cell.json", record.read_bytes())
         if not cell_finished(cell, dest):
-            raise RuntimeError(f"{cell.label}: copied, but {cell.dir(dest)} does not read back as finished")
-        copied.append(cell.label)
+            for seed, src in sources.items():
+                _copy_seed(cell, seed, src, dest)
+            # the cell runner's record holds only when one call trained every seed (its wall clock)
+            from_roots = set(sources.values())
+            record = cell.dir(next(iter(from_roots))) / "cell.json"
+            if len(from_roots) == 1 and record.exists() and read_json(record).get("trained_seeds") == cell.seeds:
+                atomic_write_bytes(cell.dir(dest) / "cell.json", record.read_bytes())
+            if not cell_finished(cell, dest):
+                raise RuntimeError(f"{cell.label}: copied, but {cell.dir(dest)} does not read back as finished")
+            copied.append(cell.label)
+        if staged is not None and cell.dir(staged).exists():  # published: its staged seeds are done with
+            shutil.rmtree(cell.dir(staged))
     if dest.exists():  # also after a hand correction of a published cell: the collection is rewritten
         collect(study, dest, command=regenerate_command(study),
-                collection_command=f"python scripts/publish_cells.py {study_file} --work {work}")
+                collection_command=(f"python scripts/publish_cells.py {study_file} --work {' '.join(map(str, works))}"
+                                    + (f" --stage {stage}" if stage is not None else "")))
         refresh_findings(study_file, dest)
     return copied, waiting
 
@@ -68,13 +105,17 @@ def refresh_findings(study_file: str, study_dir: Path) -> None:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("study_file")
-    p.add_argument("--work", type=Path, required=True, help="the scratch root the sweep ran under (--root)")
+    p.add_argument("--work", type=Path, nargs="+", required=True,
+                   help="the scratch root(s) the sweep ran under (--root); a cell's seeds may come from several")
+    p.add_argument("--stage", type=Path, default=None,
+                   help="keep the finished seeds of incomplete cells here (e.g. studies/staged)")
     p.add_argument("--dest", type=Path, default=None, help="default: the project's data/runs")
     args = p.parse_args()
-    copied, waiting = publish(args.study_file, args.work, args.dest or default_root())
+    copied, waiting = publish(args.study_file, args.work, args.dest or default_root(), args.stage)
     for label in copied:
         print(f"published {label}")
-    print(f"{len(copied)} cell(s) published; {len(waiting)} not finished in {args.work}", file=sys.stderr)
+    print(f"{len(copied)} cell(s) published; {len(waiting)} not finished in {' '.join(map(str, args.work))}"
+          + (f" (their finished seeds kept in {args.stage})" if args.stage else ""), file=sys.stderr)
     return 0
 
 

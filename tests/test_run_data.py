@@ -15,7 +15,7 @@ import pytest
 
 from roser_lib.config import preset
 from roser_lib.provenance import REPO_ROOT
-from roser_lib.study import Study, collect, load_study, process_total, safe_name, seed_state
+from roser_lib.study import Study, cell_finished, collect, load_study, process_total, safe_name, seed_state
 from roser_lib.trainer import LOG_COLUMNS, load_run
 
 RUNS = REPO_ROOT / "data" / "runs"
@@ -98,6 +98,29 @@ def test_a_partial_study_passes_and_collects_only_its_finished_cells(tmp_path):
     statuses = {c["exp_name"]: c["status"] for c in partial["cells"]}
     assert statuses[unfinished["exp_name"]] == "unfinished"
     assert unfinished["exp_name"] not in set(pd.read_csv(copy / "results.csv").exp_name)
+
+
+STAGED = REPO_ROOT / "studies" / "staged"  # scripts/publish_cells.py --stage: finished seeds of incomplete cells
+STAGED_STUDIES = sorted(p for p in STAGED.glob("*") if p.is_dir())
+
+
+@pytest.mark.parametrize("staged", STAGED_STUDIES or [None], ids=lambda p: p.name if p else "none")
+def test_staged_seeds_are_finished_runs_of_cells_not_yet_published(staged):
+    if staged is None:
+        pytest.skip("studies/staged holds no study (no incomplete cell keeps finished seeds)")
+    study = load_study(REPO_ROOT / "studies" / f"{staged.name}.toml")
+    cells = {c.dir(staged): c for c in study.cells()}
+    seed_dirs = sorted(staged.glob("cells/*/*/seed*"))
+    assert seed_dirs, f"{staged} holds no seed folder; delete it"
+    for seed_dir in seed_dirs:
+        cell = cells.get(seed_dir.parent)
+        assert cell is not None, f"{seed_dir} is no cell of {study.name}'s grid"
+        seed = int(seed_dir.name.removeprefix("seed"))
+        assert seed in cell.seeds, f"{seed_dir}: seed {seed} is not one of {cell.seeds}"
+        assert seed_state(seed_dir, cell.configs[cell.seeds.index(seed)]) == "done", f"{seed_dir} is not finished"
+        assert sorted(q.name for q in seed_dir.iterdir()) == ["config.json", "log.csv", "manifest.json"]
+        assert not cell_finished(cell, RUNS / study.name), \
+            f"{cell.label} is published: its staged seeds should be gone (scripts/publish_cells.py --stage removes them)"
 
 
 FINDINGS = sorted(p.parent for p in RUNS.glob("*/findings.csv"))

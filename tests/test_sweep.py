@@ -269,13 +269,18 @@ def test_a_study_file_runs_only_the_selected_cells_and_collects_the_whole_grid(t
     assert not (root / "pick" / "cells" / "sac").exists()
 
 
-def test_publishing_copies_finished_cells_only_and_collects_them(finished, tmp_path):
+def _publish_cells():
     import importlib.util
-    from roser_lib.study import cell_finished
     from roser_lib.provenance import REPO_ROOT
     spec = importlib.util.spec_from_file_location("publish_cells", REPO_ROOT / "scripts" / "publish_cells.py")
-    publish_cells = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(publish_cells)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_publishing_copies_finished_cells_only_and_collects_them(finished, tmp_path):
+    from roser_lib.study import cell_finished
+    publish_cells = _publish_cells()
     path, study_dir = finished
     work = tmp_path / "work"
     shutil.copytree(study_dir, work / "tiny")
@@ -296,12 +301,46 @@ def test_publishing_copies_finished_cells_only_and_collects_them(finished, tmp_p
     assert copied == [] and waiting == ["sac on gym:Pendulum-v1"] and not dest.exists()
 
 
+def test_seed_groups_in_two_roots_make_one_cell_and_the_stage_keeps_finished_seeds(finished, tmp_path, capsys):
+    from roser_lib.study import cell_finished, seed_state
+    from test_vectorised import RUN_RTOL, _deterministic
+    publish_cells = _publish_cells()
+    path, whole = finished  # the same study trained as one 2-seed group
+    (cell,) = load_study(path).cells()
+    a, b, stage, data = (tmp_path / n for n in ("a", "b", "staged", "data"))
+    assert sweep_main([str(path), "--root", str(a), "--seeds", "7"]) == 2
+    assert "--seeds [7] not in study 'tiny'; valid choices: 0, 1" in capsys.readouterr().err
+    assert sweep_main([str(path), "--root", str(a), "--seeds", "0"]) == 1  # the cell still lacks seed 1
+    assert "(seeds 0 of each)" in capsys.readouterr().err
+    assert seed_state(cell.seed_dir(a / "tiny", 0), cell.configs[0]) == "done"
+    assert not cell.seed_dir(a / "tiny", 1).exists()
+    assert json.loads((cell.dir(a / "tiny") / "cell.json").read_text())["trained_seeds"] == [0]
+    assert sweep_main([str(path), "--root", str(a), "--seeds", "0"]) == 1  # its seeds are done: nothing runs
+    assert "to run" not in capsys.readouterr().err
+    # one root has only seed 0: nothing is published, and the stage keeps the finished seed
+    assert publish_cells.publish(str(path), [a], data, stage) == ([], [cell.label])
+    assert not (data / "tiny" / "cells").exists()
+    assert seed_state(cell.seed_dir(stage / "tiny", 0), cell.configs[0]) == "done"
+    assert sorted(q.name for q in cell.seed_dir(stage / "tiny", 0).iterdir()) == sorted(publish_cells.SEED_FILES)
+    # a later sitting trains seed 1 elsewhere; the stage and that root make the cell
+    assert sweep_main([str(path), "--root", str(b), "--seeds", "1"]) == 1
+    assert publish_cells.publish(str(path), [b, stage], data, stage) == ([cell.label], [])
+    assert cell_finished(cell, data / "tiny") and not cell.dir(stage / "tiny").exists()
+    assert not (cell.dir(data / "tiny") / "cell.json").exists()  # no single call trained both seeds
+    entry = json.loads((data / "tiny" / "manifest.json").read_text())["cells"][0]
+    assert entry["status"] == "done" and entry["config_hashes"] == {"0": cell.configs[0].hash(),
+                                                                     "1": cell.configs[1].hash()}
+    for seed in (0, 1):  # seed groups train what the 2-seed group trained, to float rounding
+        mine = _deterministic(pd.read_csv(cell.seed_dir(data / "tiny", seed) / "log.csv"))
+        ref = _deterministic(pd.read_csv(cell.seed_dir(whole, seed) / "log.csv"))
+        pd.testing.assert_frame_equal(mine, ref, rtol=RUN_RTOL, atol=1e-5)
+        man = json.loads((cell.seed_dir(data / "tiny", seed) / "manifest.json").read_text())
+        assert man["vectorised_seeds"] == [seed]
+
+
 def test_publishing_recomputes_committed_findings_in_the_destination_only(tmp_path):
-    import importlib.util
     from roser_lib.provenance import REPO_ROOT
-    spec = importlib.util.spec_from_file_location("publish_cells", REPO_ROOT / "scripts" / "publish_cells.py")
-    publish_cells = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(publish_cells)
+    publish_cells = _publish_cells()
     source = REPO_ROOT / "data" / "runs" / "cpu-dmc"
     if not (source / "findings_manifest.json").exists():
         pytest.skip("no committed findings for cpu-dmc")
