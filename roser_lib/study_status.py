@@ -69,7 +69,7 @@ def cell_status(cell: Cell, study_dir: Path) -> dict:
         rate = float(sps.value.iloc[-1]) if len(sps) else math.nan  # the latest segment's steps/s
         wall_left = (total - steps) / rate / 3600.0 if rate > 0 else math.nan
         state = _running(cell_dir) or ("failed" if (cell_dir / "error.txt").exists() else
-                                       "partial" if steps > 0 else "absent")
+                                       "partial" if any(len(log) for log in logs) else "absent")
         learning = logs[0][logs[0].agent_step > warmup] if len(logs[0]) else logs[0]
         if len(learning) >= 2:  # the cell's own rate since learning began
             first, last = learning.iloc[0], learning.iloc[-1]
@@ -83,9 +83,11 @@ def cell_status(cell: Cell, study_dir: Path) -> dict:
             "cpu_h": cpu / 3600.0, "cpu_h_left": left, "wall_h_left": wall_left}
 
 
-def study_status(study: Study, study_dir: str | Path) -> pd.DataFrame:
-    """One row per cell of the grid (:data:`COLUMNS`), in the study's order."""
-    return pd.DataFrame([cell_status(c, Path(study_dir)) for c in study.cells()], columns=COLUMNS)
+def study_status(study: Study, study_dir: str | Path, seeds: list[int] | None = None) -> pd.DataFrame:
+    """One row per cell of the grid (:data:`COLUMNS`), in the study's order; with ``seeds`` (a
+    seed group's root, ``sweep --seeds``), of those seeds of each cell only."""
+    cells = [c.with_seeds(seeds) if seeds else c for c in study.cells()]
+    return pd.DataFrame([cell_status(c, Path(study_dir)) for c in cells], columns=COLUMNS)
 
 
 def format_status(study: Study, frame: pd.DataFrame) -> str:

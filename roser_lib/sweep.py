@@ -235,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.status:
             from .study_status import format_status, study_status
 
-            print(format_status(study, study_status(study, Path(args.root or default_root()) / study.name)))
+            print(format_status(study, study_status(study, Path(args.root or default_root()) / study.name, seeds)))
             return 0
         return run_study(study, root=args.root, backend=args.backend, workers=args.jobs,
                          collect_only=args.collect_only, only=only, seeds=seeds,

@@ -64,3 +64,13 @@ def test_a_locked_cell_is_running_and_the_cli_prints_the_table(grid, capsys, tmp
     out = capsys.readouterr().out
     assert out.splitlines()[-1].startswith("study st: 1 of 4 cells done") and "300/400" in out
     assert not (study.cells()[3].dir(root)).exists()  # --status trained nothing
+
+
+def test_a_seed_group_root_reports_its_own_seeds(grid, tmp_path):
+    study, _ = grid
+    partial = study.cells()[1]
+    root = tmp_path / "st"  # `sweep --seeds 0 --root R`: only seed 0 of the cell was started here
+    train(partial.configs[0], out_dir=partial.dir(root), seeds=[0], progress=False, _interrupt_at=300)
+    whole, group = study_status(study, root).iloc[1], study_status(study, root, seeds=[0]).iloc[1]
+    assert whole.state == "partial" and whole.steps == 0  # its slowest seed, 1, has not started
+    assert group.state == "partial" and group.steps == 300 and group.wall_h_left > 0
