@@ -18,6 +18,8 @@ compute-bound, so the credit is small; ``bench/seeds.py`` measures it at demo wi
 recorded ``cpu_time_s`` (its seeds' manifests) by its estimate, so the table can say how far the
 short measurement is from a whole cell; ``--calibrate-only`` does that for the rows already in
 the JSON, measuring nothing (so a loaded machine does not replace an idle-machine measurement).
+With ``--calibrate`` the report also plans "the cheapest route to verdicts"; ``--staged
+studies/staged`` credits the seeds finished there (``scripts/publish_cells.py --stage``).
 
     MUJOCO_GL=disable TQDM_DISABLE=1 .venv/bin/python bench/study_budget.py studies/cpu-dmc.toml
     ... --presets sac roser --steps 300      # a part; the JSON keeps the other rows
@@ -97,12 +99,24 @@ def calibrate(r: dict, study, study_dir: Path) -> None:
                  learning_over_estimate=split["learning_cpu_s_per_agent_step"] / r["cpu_s_per_agent_step"])
 
 
-def verdict_plan(per_cell: dict, study, study_dir: Path) -> list[dict]:
+def staged_seeds(study, staged_root: Path | None) -> set:
+    """``{(preset, env, seed)}`` finished in the stage (``scripts/publish_cells.py --stage``)."""
+    from roser_lib.study import seed_state
+    if staged_root is None or not (Path(staged_root) / study.name).is_dir():
+        return set()
+    staged = Path(staged_root) / study.name
+    return {(c.preset, c.env, s) for c in study.cells() for s, cfg in zip(c.seeds, c.configs)
+            if seed_state(c.seed_dir(staged, s), cfg) == "done"}
+
+
+def verdict_plan(per_cell: dict, study, study_dir: Path, staged_root: Path | None = None) -> list[dict]:
     """The order in which the findings' primary verdicts become computable at least cost: greedily,
     the finding whose still-missing cells (every task of its primary scope, all seeds) cost the
     fewest estimated CPU-hours next, counting a cell two findings share once. ``per_cell``: the
     estimate of one cell per preset (the table's ``cell_cpu_hours``, an idle-machine figure; a preset
-    never measured costs infinity, so its findings come last)."""
+    never measured costs infinity, so its findings come last). A cell with seeds finished in the
+    stage (``staged_root``) costs only its missing seeds' share (seeds vectorise with little
+    credit at this width)."""
     import pandas as pd
     from roser_lib import findings
     design = findings.study_design(study.source)
@@ -110,21 +124,30 @@ def verdict_plan(per_cell: dict, study, study_dir: Path) -> list[dict]:
     runs = findings.run_scores(pd.read_csv(results)) if results.exists() else pd.DataFrame(
         columns=["exp_name", "env_name", "seed"])
     have = set(zip(runs["exp_name"], runs["env_name"], runs["seed"]))
+    staged = staged_seeds(study, staged_root)
+    seeds = design["seeds"]
 
     def missing(f) -> set:
         return {(p, e) for p in f.weights for e in findings.scope_envs(design, f.primary_scope)
-                if any((p, e, s) not in have for s in design["seeds"])}
+                if any((p, e, s) not in have for s in seeds)}
+
+    def cost(cells) -> float:
+        return sum(per_cell.get(p, math.inf) * sum((p, e, s) not in staged for s in seeds) / len(seeds)
+                   for p, e in cells)
+
+    def label(p, e) -> str:
+        n = sum((p, e, s) in staged for s in seeds)
+        return f"{p}/{e}" + (f" ({n}/{len(seeds)} seeds staged)" if n else "")
 
     planned, plan, todo = set(), [], list(findings.FINDINGS)
     while todo:
-        cost = {f.id: sum(per_cell.get(p, math.inf) for p, _ in missing(f) - planned) for f in todo}
-        f = min(todo, key=lambda f: (cost[f.id], f.id))
+        next_cost = {f.id: cost(missing(f) - planned) for f in todo}
+        f = min(todo, key=lambda f: (next_cost[f.id], f.id))
         new = sorted(missing(f) - planned)
         planned |= set(new)
         plan.append({"finding": f.id, "claim": f.claim, "scope": f.primary_scope,
-                     "cells_missing": len(missing(f)), "new_cells": "; ".join(f"{p}/{e}" for p, e in new) or "none",
-                     "cpu_hours_next": cost[f.id],
-                     "cpu_hours_cumulative": sum(per_cell.get(p, math.inf) for p, _ in planned)})
+                     "cells_missing": len(missing(f)), "new_cells": "; ".join(label(p, e) for p, e in new) or "none",
+                     "cpu_hours_next": next_cost[f.id], "cpu_hours_cumulative": cost(planned)})
         todo.remove(f)
     return plan
 
@@ -141,6 +164,8 @@ def main() -> None:
                    help="measure with the study's first N seeds and scale by seeds/N (no vectorisation credit: "
                         "an upper bound); default all the study's seeds")
     p.add_argument("--calibrate", type=Path, default=None, help="a study folder holding finished cells")
+    p.add_argument("--staged", type=Path, default=None,
+                   help="with --calibrate: a stage root (studies/staged) whose finished seeds the route credits")
     p.add_argument("--calibrate-only", action="store_true",
                    help="measure nothing: recalibrate the JSON's rows against --calibrate's finished cells")
     p.add_argument("--budget-cpu-hours", type=float, default=30.0)
@@ -209,13 +234,15 @@ def main() -> None:
           + (f"; not measured: {', '.join(missing)}" if missing else "")
           + f". Budget: {args.budget_cpu_hours:g} CPU-hours.\n")
     if args.calibrate:
-        plan = verdict_plan(per_cell, study, args.calibrate)
+        plan = verdict_plan(per_cell, study, args.calibrate, args.staged)
         result["verdict_plan"] = plan
         write_json(json_path, result)
         md += ("\n## The cheapest route to verdicts\n\nFrom the finished cells in "
                f"`{args.calibrate}`: each finding's primary verdict, in the order that makes it computable at "
                "the least estimated cost (the table's idle-machine `cell_cpu_hours`; a cell two findings share "
-               "is counted once).\n\n" + md_table(plan, list(plan[0])) + "\n")
+               "is counted once"
+               + (f"; a cell with seeds finished in `{args.staged}` costs only its missing seeds' share"
+                  if args.staged else "") + ").\n\n" + md_table(plan, list(plan[0])) + "\n")
     atomic_write_text(json_path.with_suffix(".md"), md)
     print(table)
     print(f"grid estimate {grid:.1f} CPU-hours; wrote {json_path} and {json_path.with_suffix('.md')}")

@@ -58,3 +58,25 @@ def test_the_verdict_plan_counts_a_shared_cell_once(tmp_path):
     used = {p for p in study.presets if p != "sac+er"}  # sac+er enters no finding
     assert plan[-1]["cpu_hours_cumulative"] == len(used) * len(study.envs)
     assert sorted(r["finding"] for r in plan) == list(range(1, 8))
+
+
+def test_the_verdict_plan_credits_seeds_kept_in_the_stage(tmp_path):
+    from study_budget import verdict_plan
+    from roser_lib.provenance import REPO_ROOT
+    from roser_lib.study import load_study
+    study = load_study(REPO_ROOT / "studies" / "cpu-dmc.toml")
+    (cell,) = [c for c in study.cells() if (c.preset, c.env) == ("sac+r", "dmc:cheetah-run")]
+    for seed, cfg in list(zip(cell.seeds, cell.configs))[:2]:  # seeds 0 and 1 finished, as the stage keeps them
+        d = cell.seed_dir(tmp_path / "staged" / study.name, seed)
+        d.mkdir(parents=True)
+        total = cfg.run.total_agent_steps
+        pd.DataFrame([dict(exp_name="sac+r", env_name=cell.env, seed=seed, metric="eval_return",
+                           env_step=2 * total, agent_step=total, value=1.0)]).to_csv(d / "log.csv", index=False)
+        (d / "manifest.json").write_text(json.dumps({"config_hash": cfg.hash(), "agent_steps": total}))
+    per_cell = {p: 1.0 for p in study.presets}
+    plain = verdict_plan(per_cell, study, tmp_path / "none")
+    staged = verdict_plan(per_cell, study, tmp_path / "none", tmp_path / "staged")
+    assert plain[0]["finding"] == staged[0]["finding"] == 2
+    assert staged[0]["cpu_hours_next"] == pytest.approx(plain[0]["cpu_hours_next"] - 2 / 5)
+    assert "sac+r/dmc:cheetah-run (2/5 seeds staged)" in staged[0]["new_cells"]
+    assert staged[-1]["cpu_hours_cumulative"] == pytest.approx(plain[-1]["cpu_hours_cumulative"] - 2 / 5)
