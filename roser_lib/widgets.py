@@ -282,9 +282,14 @@ def _study_paths() -> dict[str, Path]:
     return {p.parent.name: p for p in sorted(runs.glob("*/results.csv"))} if runs.is_dir() else {}
 
 
-def _study_methods(path: Path) -> list[str]:
-    """The method (preset) names of a study's ``results.csv``."""
-    return sorted(pd.read_csv(path, usecols=["exp_name"])["exp_name"].unique())
+def _study_coverage(path: Path) -> tuple[list[str], list[str]]:
+    """The method (preset) names of a study's ``results.csv`` and the tasks every one of them has
+    runs on: while a grid is still running its finished cells cover the tasks unevenly, and a
+    per-task gain needs each method on the task."""
+    cells = pd.read_csv(path, usecols=["exp_name", "env_name"]).drop_duplicates()
+    methods = sorted(cells["exp_name"].unique())
+    shared = cells.groupby("env_name", sort=False)["exp_name"].nunique()
+    return methods, [e for e in dict.fromkeys(cells["env_name"]) if shared[e] == len(methods)]
 
 
 def _makes_interaction_table(methods) -> bool:
@@ -294,10 +299,12 @@ def _makes_interaction_table(methods) -> bool:
 
 def interaction_sources() -> list[str]:
     """``"paper"`` plus every study under ``data/runs/`` whose ``results.csv`` has SAC and at least
-    two single-component methods, the least an interaction table needs; a study still running its
-    grid joins the list when its cells land."""
-    ready = [name for name, path in _study_paths().items() if _makes_interaction_table(_study_methods(path))]
-    return ["paper", *ready]
+    two single-component methods on a task they all share, the least an interaction table needs;
+    a study still running its grid joins the list when its cells land."""
+    def ready(path):
+        methods, tasks = _study_coverage(path)
+        return _makes_interaction_table(methods) and bool(tasks)
+    return ["paper", *[name for name, path in _study_paths().items() if ready(path)]]
 
 
 def _scores(source: str) -> tuple[dict, list[str], str]:
@@ -308,16 +315,16 @@ def _scores(source: str) -> tuple[dict, list[str], str]:
     paths = _study_paths()
     if source not in paths:
         raise ValueError(f"unknown source {source!r}; valid: {interaction_sources()}")
-    methods = _study_methods(paths[source])
-    if not _makes_interaction_table(methods):
-        raise ValueError(f"study {source!r} has methods {methods}: an interaction table needs SAC and >= 2 "
-                         f"single-component methods (SAC+OS, SAC+R, SAC+ER); ready sources: {interaction_sources()}")
+    methods, envs = _study_coverage(paths[source])
+    if not (_makes_interaction_table(methods) and envs):
+        raise ValueError(f"study {source!r} has methods {methods} on shared tasks {envs}: an interaction table "
+                         f"needs SAC and >= 2 single-component methods (SAC+OS, SAC+R, SAC+ER) on a task they "
+                         f"all have; ready sources: {interaction_sources()}")
     from . import stats
     results = pd.read_csv(paths[source])
-    envs = list(dict.fromkeys(results["env_name"]))
     raw, envs = stats.score_matrix(results, stats.normaliser_table({e: 1.0 for e in envs}), envs=envs)
     scores = {plots.display_name(m): v for m, v in raw.items()}
-    return scores, envs, f"final eval_return (study {source}, mean over seeds)"
+    return scores, envs, f"final eval_return (study {source}, mean over seeds; the tasks all its methods have)"
 
 
 STACKS = ("Naive Stack", "ROSER")  # drawn as joint gains when the source has them

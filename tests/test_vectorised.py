@@ -177,7 +177,7 @@ def test_seed_folders_are_single_run_folders(tmp_path):
 def test_resume_refuses_a_checkpoint_of_other_seeds(tmp_path):
     cfg = preset("sac", "smoke", env="gym:Pendulum-v1", total_agent_steps=400, checkpoint_every=100)
     train(cfg, out_dir=tmp_path, progress=False, seeds=[0, 1], _interrupt_at=300)
-    with pytest.raises(ValueError, match="holds seeds"):
+    with pytest.raises(ValueError, match=r"written for seeds \[0, 1\], not \[0, 2\].*another --root"):
         train(cfg, out_dir=tmp_path, progress=False, seeds=[0, 2])
 
 

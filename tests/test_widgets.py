@@ -138,11 +138,25 @@ def test_a_study_without_two_single_components_is_not_a_source_and_says_why(tmp_
     np.testing.assert_allclose(table["gain R"], [2.0, 2.0])
 
 
+def test_a_running_grid_gives_the_interaction_table_only_the_tasks_all_its_methods_have(tmp_path):
+    rows = [("sac", e) for e in ("walker", "cheetah", "finger")] + [("sac+r", "walker"), ("sac+er", "walker"),
+                                                                     ("sac+er", "cheetah")]
+    path = tmp_path / "results.csv"
+    pd.DataFrame(rows, columns=["exp_name", "env_name"]).to_csv(path, index=False)
+    assert widgets._study_coverage(path) == (["sac", "sac+er", "sac+r"], ["walker"])
+
+
 def test_interaction_table_of_each_study_builds():
-    for source in widgets.interaction_sources()[1:]:
+    sources = widgets.interaction_sources()[1:]
+    assert "pendulum_components" in sources
+    for source in sources:
         table = widgets.interaction_table(source)
-        assert {"gain OS", "gain R", "gain ER"} <= set(table.columns)
-        assert np.isfinite(table.drop(columns="task").to_numpy(float)).all()
+        gains = {c for c in table.columns if c.startswith("gain ")}
+        # a study still running its grid has the single components whose cells are in (at least two)
+        assert len(gains) >= 2 and gains <= {"gain OS", "gain R", "gain ER"}
+        if source == "pendulum_components":  # the complete lattice
+            assert gains == {"gain OS", "gain R", "gain ER"}
+        assert len(table) and np.isfinite(table.drop(columns="task").to_numpy(float)).all()
 
 
 # ---------------------------------------------------------------------- figures and widgets
