@@ -101,12 +101,11 @@ def calibrate(r: dict, study, study_dir: Path) -> None:
 
 def staged_seeds(study, staged_root: Path | None) -> set:
     """``{(preset, env, seed)}`` finished in the stage (``scripts/publish_cells.py --stage``)."""
-    from roser_lib.study import seed_state
+    from roser_lib.study import finished_seeds
     if staged_root is None or not (Path(staged_root) / study.name).is_dir():
         return set()
     staged = Path(staged_root) / study.name
-    return {(c.preset, c.env, s) for c in study.cells() for s, cfg in zip(c.seeds, c.configs)
-            if seed_state(c.seed_dir(staged, s), cfg) == "done"}
+    return {(c.preset, c.env, s) for c in study.cells() for s in finished_seeds(c, staged)}
 
 
 def verdict_plan(per_cell: dict, study, study_dir: Path, staged_root: Path | None = None) -> list[dict]:

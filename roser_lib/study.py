@@ -269,8 +269,13 @@ def seed_state(run_dir: Path, cfg: Config) -> str:
     return "diverged" if nonfinite_metrics(log_path) else "done"
 
 
+def finished_seeds(cell: Cell, study_dir: Path) -> list[int]:
+    """The cell's seeds whose runs under ``study_dir`` are finished (:func:`seed_state` ``"done"``)."""
+    return [s for s, c in zip(cell.seeds, cell.configs) if seed_state(cell.seed_dir(study_dir, s), c) == "done"]
+
+
 def cell_finished(cell: Cell, study_dir: Path) -> bool:
-    return all(seed_state(cell.seed_dir(study_dir, s), c) == "done" for s, c in zip(cell.seeds, cell.configs))
+    return finished_seeds(cell, study_dir) == cell.seeds
 
 
 def _one(values: list):

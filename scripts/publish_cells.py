@@ -29,7 +29,7 @@ import sys
 from pathlib import Path
 
 from roser_lib.provenance import atomic_write_bytes
-from roser_lib.study import Cell, cell_finished, collect, default_root, load_study, read_json, seed_state
+from roser_lib.study import Cell, cell_finished, collect, default_root, finished_seeds, load_study, read_json
 from roser_lib.sweep import regenerate_command
 
 SEED_FILES = ("config.json", "log.csv", "manifest.json")
@@ -38,11 +38,9 @@ SEED_FILES = ("config.json", "log.csv", "manifest.json")
 def finished_sources(cell: Cell, roots: list[Path]) -> dict[int, Path]:
     """``{seed: study dir of the first root where that seed is finished}``."""
     found = {}
-    for seed, cfg in zip(cell.seeds, cell.configs):
-        for root in roots:
-            if seed_state(cell.seed_dir(root, seed), cfg) == "done":
-                found[seed] = root
-                break
+    for root in roots:
+        for seed in finished_seeds(cell, root):
+            found.setdefault(seed, root)
     return found
 
 
