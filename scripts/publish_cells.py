@@ -5,9 +5,9 @@ half-written cell is ever inside ``data/``. This copies each cell whose every se
 (``roser_lib.study.seed_state``: manifest of the current config, log at the full step count,
 all values finite) into ``data/runs/<study>/cells/``: per seed ``config.json``, ``log.csv`` and
 ``manifest.json``, and the cell's ``cell.json`` when one root trained all its seeds (checkpoints
-and ``agent.pt`` stay behind). Each file is written atomically. Then the study is collected there
-(``results.csv``, ``manifest.json``), with the files' own commits and timings kept, and a
-committed ``findings.csv`` is recomputed. Unfinished cells are listed and left alone.
+and ``agent.pt`` stay behind). Each file is written atomically. Then, when a cell was copied (or with
+``--recollect``), the study is collected there (``results.csv``, ``manifest.json``), with the
+files' own commits and timings kept, and a committed ``findings.csv`` is recomputed. Unfinished cells are listed and left alone.
 
 A cell may be assembled from several roots (``--work A B``): each seed is taken from the first
 root where it is finished, so seed groups trained side by side (``sweep --seeds 0 1 --root A``,
@@ -50,7 +50,7 @@ def _copy_seed(cell: Cell, seed: int, src: Path, dest: Path) -> None:
 
 
 def publish(study_file: str, work: Path | list[Path], dest_root: Path,
-            stage: Path | None = None) -> tuple[list[str], list[str]]:
+            stage: Path | None = None, recollect: bool = False) -> tuple[list[str], list[str]]:
     study = load_study(study_file)
     works = [work] if isinstance(work, (str, Path)) else list(work)
     roots = [Path(w) / study.name for w in works]
@@ -78,7 +78,9 @@ def publish(study_file: str, work: Path | list[Path], dest_root: Path,
             copied.append(cell.label)
         if staged is not None and cell.dir(staged).exists():  # published: its staged seeds are done with
             shutil.rmtree(cell.dir(staged))
-    if dest.exists():  # also after a hand correction of a published cell: the collection is rewritten
+    # a sitting that publishes nothing leaves the collection alone (no empty entry in its manifest's
+    # ``collections``); ``recollect`` rewrites it anyway, e.g. after a hand correction of a published cell
+    if dest.exists() and (copied or recollect):
         collect(study, dest, command=regenerate_command(study),
                 collection_command=(f"python scripts/publish_cells.py {study_file} --work {' '.join(map(str, works))}"
                                     + (f" --stage {stage}" if stage is not None else "")))
@@ -108,8 +110,10 @@ def main() -> int:
     p.add_argument("--stage", type=Path, default=None,
                    help="keep the finished seeds of incomplete cells here (e.g. studies/staged)")
     p.add_argument("--dest", type=Path, default=None, help="default: the project's data/runs")
+    p.add_argument("--recollect", action="store_true",
+                   help="rewrite results.csv, manifest.json and findings.csv even when no cell is new")
     args = p.parse_args()
-    copied, waiting = publish(args.study_file, args.work, args.dest or default_root(), args.stage)
+    copied, waiting = publish(args.study_file, args.work, args.dest or default_root(), args.stage, args.recollect)
     for label in copied:
         print(f"published {label}")
     print(f"{len(copied)} cell(s) published; {len(waiting)} not finished in {' '.join(map(str, args.work))}"

@@ -293,7 +293,12 @@ def test_publishing_copies_finished_cells_only_and_collects_them(finished, tmp_p
     assert sorted(p.name for p in (dest / "cells/sac/gym_Pendulum-v1/seed0").iterdir()) == \
         ["config.json", "log.csv", "manifest.json"]  # no checkpoint, no agent.pt
     pd.testing.assert_frame_equal(pd.read_csv(dest / "results.csv"), pd.read_csv(study_dir / "results.csv"))
+    collections = json.loads((dest / "manifest.json").read_text())["collections"]
     assert publish_cells.publish(str(path), work, tmp_path / "data")[0] == []  # already there: nothing copied
+    assert json.loads((dest / "manifest.json").read_text())["collections"] == collections  # and no empty entry
+    publish_cells.publish(str(path), work, tmp_path / "data", recollect=True)
+    again = json.loads((dest / "manifest.json").read_text())["collections"]
+    assert len(again) == len(collections) + 1 and again[-1]["cells_added"] == []
     # a cell that is not finished in the work root is left out
     (work / "tiny" / "cells/sac/gym_Pendulum-v1/seed1/manifest.json").unlink()
     shutil.rmtree(dest)
