@@ -6,8 +6,11 @@ the agent steps its slowest seed has logged, the CPU time its process has spent 
 ``cpu_seconds`` log, which accumulates over resumed segments) and, for an unfinished cell, the CPU
 time left at the rate of its own learning phase so far (warm-up steps are cheap, so they are left
 out of the rate), and the wall-clock hours left at the agent steps per second of its latest
-segment (the logged ``steps_per_second``, evaluation included, on the machine and under the load
-that segment had: the number a session plan needs). A cell that has not started has no rate of
+segment (the logged ``steps_per_second``: that segment's average since it began, evaluation
+included, on the machine and under the load it had: the number a session plan needs). A segment
+that began in warm-up averages some fast warm-up steps in, so early in learning the wall-clock
+figure is optimistic and the CPU figure is the one to plan by; a cell still in warm-up has no
+learning rate yet (both left columns are blank). A cell that has not started has no rate of
 its own: ``bench/study_budget.py`` estimates those.
 """
 from __future__ import annotations
@@ -66,6 +69,7 @@ def cell_status(cell: Cell, study_dir: Path) -> dict:
         state, steps, left, wall_left = "done", total, 0.0, 0.0
     else:
         sps = _metric_rows(full[0], "steps_per_second")
+        sps = sps[sps.agent_step > warmup]  # warm-up runs several times faster than learning
         rate = float(sps.value.iloc[-1]) if len(sps) else math.nan  # the latest segment's steps/s
         wall_left = (total - steps) / rate / 3600.0 if rate > 0 else math.nan
         state = _running(cell_dir) or ("failed" if (cell_dir / "error.txt").exists() else
@@ -95,13 +99,15 @@ def format_status(study: Study, frame: pd.DataFrame) -> str:
     shown = frame.assign(steps=[f"{s}/{t}" for s, t in zip(frame.steps, frame.total)]).drop(columns="total")
     counts = frame.state.value_counts()
     started = frame[frame.state.isin(["running", "running elsewhere", "partial"])]
+    no_rate = int(started.wall_h_left.isna().sum())  # still in warm-up: no learning rate yet
     summary = (f"study {study.name}: {counts.get('done', 0)} of {len(frame)} cells done, "
                f"{counts.get('running', 0) + counts.get('running elsewhere', 0)} running, "
                f"{counts.get('partial', 0)} partial, {counts.get('failed', 0)} failed, "
                f"{counts.get('absent', 0)} not started; the started cells need about "
                f"{started.cpu_h_left.sum():.1f} CPU-hours more at their own rates, the longest "
-               f"{started.wall_h_left.max() if len(started) else 0.0:.1f} wall-hours at its latest "
-               f"segment's speed (steps: agent steps of the slowest seed; not-started cells: "
-               f"bench/study_budget.py)")
+               f"{started.wall_h_left.max() if started.wall_h_left.notna().any() else 0.0:.1f} "
+               f"wall-hours at its latest segment's speed"
+               + (f", {no_rate} of them still in warm-up, with no rate yet" if no_rate else "")
+               + " (steps: agent steps of the slowest seed; not-started cells: bench/study_budget.py)")
     table = shown.to_string(index=False, float_format=lambda v: f"{v:.2f}", na_rep="-")
     return f"{table}\n{summary}"

@@ -74,3 +74,16 @@ def test_a_seed_group_root_reports_its_own_seeds(grid, tmp_path):
     whole, group = study_status(study, root).iloc[1], study_status(study, root, seeds=[0]).iloc[1]
     assert whole.state == "partial" and whole.steps == 0  # its slowest seed, 1, has not started
     assert group.state == "partial" and group.steps == 300 and group.wall_h_left > 0
+
+
+def test_a_cell_still_in_warm_up_has_no_rate_yet(tmp_path):
+    """Warm-up steps (no updates) run far faster than learning steps: a rate taken from them would
+    promise a cell done in minutes that needs hours."""
+    study = Study("st", "smoke", ("sac",), (ENV,), (0,), 400,
+                  {"agent.warmup_steps": 200, "run.log_every": 50, "run.checkpoint_every": 100})
+    (cell,) = study.cells()
+    train(cell.configs[0], out_dir=cell.dir(tmp_path), seeds=[0], progress=False, _interrupt_at=150)
+    row = study_status(study, tmp_path).iloc[0]
+    assert row.state == "partial" and 0 < row.steps <= 200
+    assert math.isnan(row.cpu_h_left) and math.isnan(row.wall_h_left)
+    assert "1 of them still in warm-up, with no rate yet" in format_status(study, study_status(study, tmp_path))
