@@ -29,6 +29,9 @@ cd "$(dirname "$0")/.."
 LIMIT=${1:?usage: bash bench/gpu_cells.sh LIMIT_S PRESET@ENV ...}
 shift
 [ $# -ge 1 ] || { echo "name at least one cell, as PRESET@ENV (e.g. sac+os@dmc:walker-walk)" >&2; exit 2; }
+for spec in "$@"; do
+  [[ "$spec" == ?*@?* ]] || { echo "bad cell '$spec': write PRESET@ENV (e.g. sac+os@dmc:walker-walk)" >&2; exit 2; }
+done
 OUT=${OUT:?set OUT: the folder whose files come back (the device tool sets it)}
 STUDY=${STUDY:-studies/cpu-dmc.toml}
 PY=${PYTHON:-python3}
@@ -50,24 +53,24 @@ THREADS=$(( $(nproc) / $# )); [ "$THREADS" -ge 1 ] || THREADS=1
 pids=()
 for spec in "$@"; do
   preset=${spec%@*}; env=${spec#*@}
-  [ "$preset" != "$spec" ] || { echo "bad cell '$spec': write PRESET@ENV" >&2; exit 2; }
   slug=$(echo "$spec" | tr -c 'A-Za-z0-9_.\n-' '_')
-  OMP_NUM_THREADS=$THREADS timeout -s TERM -k 90 "$LIMIT" \
+  OMP_NUM_THREADS=$THREADS timeout --preserve-status -s TERM -k 90 "$LIMIT" \
     "$PY" -m roser_lib sweep "$STUDY" --presets "$preset" --envs "$env" --root "$OUT/runs/$slug" \
     > "$OUT/logs/$slug.log" 2>&1 &
   pids+=($!)
   echo "started $spec (pid $!, $THREADS threads) -> runs/$slug"
 done
-rc=0
-for pid in "${pids[@]}"; do wait "$pid" || rc=$?; done  # 143: stopped at LIMIT_S, resumable elsewhere
+codes=()  # per cell: 0 or 1 its cells finished or not, 143 stopped at LIMIT_S (resumable), else failed
+for pid in "${pids[@]}"; do rc=0; wait "$pid" || rc=$?; codes+=("$rc"); done
 
 find "$OUT/runs" \( -name '*.pt' -o -name .lock \) -delete
+i=0
 for spec in "$@"; do
   slug=$(echo "$spec" | tr -c 'A-Za-z0-9_.\n-' '_')
-  echo "== $spec"
+  echo "== $spec (sweep exit code ${codes[$i]})"; i=$((i + 1))
   "$PY" -m roser_lib sweep "$STUDY" --status --root "$OUT/runs/$slug" 2>&1 \
     | awk -v p="${spec%@*}" -v e="${spec#*@}" '$1 == p && $2 == e'
   tail -n 3 "$OUT/logs/$slug.log"
 done
 tar -czf "$OUT/gpu_cells.tar.gz" -C "$OUT/runs" . && rm -rf "$OUT/runs"
-echo "packed $(du -h "$OUT/gpu_cells.tar.gz" | cut -f1) into gpu_cells.tar.gz (last sweep exit code $rc)"
+echo "packed $(du -h "$OUT/gpu_cells.tar.gz" | cut -f1) into gpu_cells.tar.gz"
