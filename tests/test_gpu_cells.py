@@ -17,16 +17,22 @@ pytestmark = pytest.mark.skipif(shutil.which("bash") is None or shutil.which("ti
                                 reason="needs bash and coreutils' timeout")
 
 
-def test_cells_run_side_by_side_and_come_back_publishable(tmp_path):
-    study_file = tmp_path / "tiny.toml"
-    study_file.write_text('name = "tiny"\nscale = "smoke"\npresets = ["sac", "sac+er"]\n'
-                          'envs = ["gym:Pendulum-v1"]\nseeds = [0, 1]\nsteps = 300\n')
-    out = tmp_path / "out"
+def _gpu_cells(tmp_path, study_text: str, *args: str) -> tuple[Path, Path, subprocess.CompletedProcess]:
+    """Run the script on a CPU with a study of its own; returns (study file, $OUT, the process)."""
+    study_file, out = tmp_path / "study.toml", tmp_path / "out"
+    study_file.write_text(study_text)
     env = {**os.environ, "GPU_CELLS_DEVICE": "cpu", "OUT": str(out), "STUDY": str(study_file),
            "PYTHON": sys.executable}
-    done = subprocess.run(["bash", "bench/gpu_cells.sh", "300", "sac@gym:Pendulum-v1", "sac+er@gym:Pendulum-v1"],
-                          cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=600)
+    done = subprocess.run(["bash", "bench/gpu_cells.sh", *args], cwd=REPO_ROOT, env=env,
+                          capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
+    return study_file, out, done
+
+
+def test_cells_run_side_by_side_and_come_back_publishable(tmp_path):
+    study_file, out, done = _gpu_cells(
+        tmp_path, 'name = "tiny"\nscale = "smoke"\npresets = ["sac", "sac+er"]\nenvs = ["gym:Pendulum-v1"]\n'
+        'seeds = [0, 1]\nsteps = 300\n', "300", "sac@gym:Pendulum-v1", "sac+er@gym:Pendulum-v1")
     assert "packed" in done.stdout
     with tarfile.open(out / "gpu_cells.tar.gz") as tar:
         names = tar.getnames()
@@ -42,15 +48,9 @@ def test_cells_run_side_by_side_and_come_back_publishable(tmp_path):
 
 
 def test_a_cell_past_the_limit_is_stopped_and_keeps_its_log(tmp_path):
-    study_file = tmp_path / "slow.toml"
-    study_file.write_text('name = "slow"\nscale = "smoke"\npresets = ["sac"]\nenvs = ["gym:Pendulum-v1"]\n'
-                          'seeds = [0]\nsteps = 1000000\n[overrides]\n"run.log_every" = 100\n')
-    out = tmp_path / "out"
-    env = {**os.environ, "GPU_CELLS_DEVICE": "cpu", "OUT": str(out), "STUDY": str(study_file),
-           "PYTHON": sys.executable}
-    done = subprocess.run(["bash", "bench/gpu_cells.sh", "25", "sac@gym:Pendulum-v1"],
-                          cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stdout + done.stderr
+    _, out, done = _gpu_cells(
+        tmp_path, 'name = "slow"\nscale = "smoke"\npresets = ["sac"]\nenvs = ["gym:Pendulum-v1"]\nseeds = [0]\n'
+        'steps = 1000000\n[overrides]\n"run.log_every" = 100\n', "25", "sac@gym:Pendulum-v1")
     assert "== sac@gym:Pendulum-v1 (sweep exit code 143)" in done.stdout  # SIGTERM at the limit: unfinished, resumable
     with tarfile.open(out / "gpu_cells.tar.gz") as tar:
         names = tar.getnames()
