@@ -78,6 +78,7 @@ def publish(study_file: str, work: Path | list[Path], dest_root: Path,
             copied.append(cell.label)
         if staged is not None and cell.dir(staged).exists():  # published: its staged seeds are done with
             shutil.rmtree(cell.dir(staged))
+            _prune_empty(cell.dir(staged).parent, stop=Path(stage))
     # a sitting that publishes nothing leaves the collection alone (no empty entry in its manifest's
     # ``collections``); ``recollect`` rewrites it anyway, e.g. after a hand correction of a published cell
     if dest.exists() and (copied or recollect):
@@ -86,6 +87,15 @@ def publish(study_file: str, work: Path | list[Path], dest_root: Path,
                                     + (f" --stage {stage}" if stage is not None else "")))
         refresh_findings(study_file, dest)
     return copied, waiting
+
+
+def _prune_empty(folder: Path, stop: Path) -> None:
+    """Remove ``folder`` and its parents below ``stop`` while they are empty, so that a stage whose
+    last cell was published holds no empty study folder (git would not keep it, but this checkout
+    would, and ``tests/test_run_data.py`` reads a study folder there as one with staged seeds)."""
+    while folder != stop and folder.is_dir() and not any(folder.iterdir()):
+        folder.rmdir()
+        folder = folder.parent
 
 
 def refresh_findings(study_file: str, study_dir: Path) -> None:
