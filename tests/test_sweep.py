@@ -330,8 +330,8 @@ def test_seed_groups_in_two_roots_make_one_cell_and_the_stage_keeps_finished_see
     # a later sitting trains seed 1 elsewhere; the stage and that root make the cell
     assert sweep_main([str(path), "--root", str(b), "--seeds", "1"]) == 1
     assert publish_cells.publish(str(path), [b, stage], data, stage) == ([cell.label], [])
-    assert cell_finished(cell, data / "tiny") and not cell.dir(stage / "tiny").exists()
-    assert stage.is_dir() and not (stage / "tiny").exists()  # no empty study folder is left behind
+    assert cell_finished(cell, data / "tiny")
+    assert stage.is_dir() and not (stage / "tiny").exists()  # its staged seeds gone, and no empty study folder
     assert not (cell.dir(data / "tiny") / "cell.json").exists()  # no single call trained both seeds
     entry = json.loads((data / "tiny" / "manifest.json").read_text())["cells"][0]
     assert entry["status"] == "done" and entry["config_hashes"] == {"0": cell.configs[0].hash(),
