@@ -294,30 +294,34 @@ def findings_of_runs(runs: pd.DataFrame, design: dict, reps: int | None = None,
 
 def per_task_contrasts(results: pd.DataFrame, design: dict, reps: int | None = None,
                        seed: int = 0) -> pd.DataFrame:
-    """Each finding's contrast task by task (means over seeds), with a 95% CI over seeds:
-    where does the effect hold? Findings with missing cells are left out."""
+    """Each finding's contrast task by task (means over seeds), with a 95% CI over seeds: where
+    does the effect hold? A (finding, task) row exists once that task's cells are all in."""
     return per_task_of_runs(run_scores(results), design, reps, seed)
 
 
 def per_task_of_runs(runs: pd.DataFrame, design: dict, reps: int | None = None,
                      seed: int = 0) -> pd.DataFrame:
-    """:func:`per_task_contrasts` of a :func:`run_scores` table (empty while no finding has all
-    its cells)."""
+    """:func:`per_task_contrasts` of a :func:`run_scores` table.
+
+    Each task is bootstrapped on its own (its seeds only), so a task's row does not move when
+    another task's cells land. These rows describe where an effect holds; a verdict is only ever
+    the scope's (rule 4), never a task's.
+    """
     reps = stats.default_reps(reps)
     rows = []
     for f in FINDINGS:
-        if missing_cells(runs, f.weights, design["envs"], design["seeds"]):
-            continue
-        arrays = score_arrays(runs, list(f.weights), design["envs"], design["seeds"])
         w = list(f.weights.values())
-        est, lo, hi = stats.bootstrap_statistic(
-            [arrays[p] for p in f.weights],
-            lambda *xs: sum(wi * x.mean(axis=0) for wi, x in zip(w, xs)), "runs", reps, seed)
-        for j, env in enumerate(design["envs"]):
+        for env in design["envs"]:
+            if missing_cells(runs, f.weights, [env], design["seeds"]):
+                continue
+            arrays = score_arrays(runs, list(f.weights), [env], design["seeds"])
+            est, lo, hi = stats.bootstrap_statistic(
+                [arrays[p] for p in f.weights],
+                lambda *xs: sum(wi * x.mean(axis=0) for wi, x in zip(w, xs)), "runs", reps, seed)
             rows.append(dict(finding=f.id, claim=f.claim, task=env,
-                             category=design["categories"][env], estimate=est[j], ci_low=lo[j],
-                             ci_high=hi[j], sign=int(np.sign(est[j])),
-                             evidence="CI excludes 0" if lo[j] > 0 or hi[j] < 0
+                             category=design["categories"][env], estimate=est[0], ci_low=lo[0],
+                             ci_high=hi[0], sign=int(np.sign(est[0])),
+                             evidence="CI excludes 0" if lo[0] > 0 or hi[0] < 0
                              else "CI includes 0", reps=reps))
     return pd.DataFrame(rows)
 

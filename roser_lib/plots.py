@@ -274,8 +274,10 @@ def sign_map_plot(df: pd.DataFrame, tasks=None, title: str | None = None,
     set_style()
     tasks = list(tasks) if tasks is not None else list(dict.fromkeys(df["task"]))
     methods = list(dict.fromkeys(df["method"]))
-    grid = df.pivot(index="task", columns="method", values="delta").loc[tasks, methods]
-    lim = max(float(np.abs(grid.to_numpy(float)).max()), 1e-9)
+    # a (task, method) pair without a row (its cells not in yet) stays a blank square
+    grid = df.pivot(index="task", columns="method", values="delta").reindex(index=tasks,
+                                                                            columns=methods)
+    lim = max(float(np.nanmax(np.abs(grid.to_numpy(float)))), 1e-9)
     long = max(map(len, map(str, methods))) > 12  # long labels (finding names) are tilted
     two_lines = (df["evidence"] == "CI includes 0").any()  # cells with "n.s." need taller rows
     fig, ax = plt.subplots(figsize=(1.5 * len(methods) + 3.0, (0.6 if two_lines else 0.32)
@@ -286,6 +288,10 @@ def sign_map_plot(df: pd.DataFrame, tasks=None, title: str | None = None,
     for i, t in enumerate(tasks):
         for j, m in enumerate(methods):
             v = grid.iloc[i, j]
+            if not np.isfinite(v):
+                ax.text(j, i, "awaits", ha="center", va="center", fontsize="x-small",
+                        color="0.5", gid=f"awaits:{t}:{m}")
+                continue
             mark = "+" if v > 0 else ("−" if v < 0 else "0")
             ns = "\nn.s." if ev.get((t, m)) == "CI includes 0" else ""  # sign not resolved
             ax.text(j, i, f"{mark} {abs(v):.2f}{ns}", ha="center", va="center", fontsize="x-small",

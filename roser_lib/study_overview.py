@@ -75,21 +75,25 @@ def interaction_matrix(name: str = "cpu-dmc", root=None, reps=None, seed: int = 
 
 
 def sign_map(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> Shown:
-    """Per-task sign of each finding's contrast (findings whose cells are all finished)."""
+    """Per-task sign of each finding's contrast, on every task where its cells are all finished
+    (a task's sign is description, never a verdict: rule 4 gives verdicts to scopes only)."""
     data, g = load(name, root, reps, seed), grid_status(name, root)
     _, per_task = finding_tables(data)
+    envs = data.design["envs"]
     shown = sorted(set(per_task["finding"])) if len(per_task) else []
-    waiting = [f.id for f in findings.FINDINGS if f.id not in shown]
-    text = (f"Per-task signs for findings {shown}." if shown else "No finding has all its cells "
-            "yet, so no per-task sign is drawn.")
-    if waiting:
-        text += f" Findings {waiting} await cells ({status_sentence(name, root)})."
     if not shown:
-        return Shown({"awaits": awaits_figure(g, "Per-task sign map: the cells it needs")}, text,
-                     dict(n_findings=0), awaiting_cells(g))
-    fig = findings_figures.sign_map_figure(per_task, data.design["envs"])
+        return Shown({"awaits": awaits_figure(g, "Per-task sign map: the cells it needs")},
+                     "No finding has all its cells on any task yet, so no per-task sign is drawn: "
+                     f"it awaits cells ({status_sentence(name, root)}).", dict(n_findings=0, n_pairs=0),
+                     awaiting_cells(g))
+    pairs = len(per_task)
+    text = (f"Per-task signs on {pairs} of the {len(findings.FINDINGS) * len(envs)} finding x task "
+            f"pairs (findings {shown}); a blank square awaits that task's cells. A task's sign "
+            "says where an effect holds; the verdict is the scope's (rule 4), not a task's.")
+    fig = findings_figures.sign_map_figure(per_task, envs)
     plt.close(fig)
-    return Shown({"sign_map": fig}, text, dict(n_findings=len(shown)), awaiting_cells(g))
+    return Shown({"sign_map": fig}, text, dict(n_findings=len(shown), n_pairs=pairs),
+                 awaiting_cells(g))
 
 
 def agreement_table(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> pd.DataFrame:

@@ -114,7 +114,16 @@ def test_missing_cells_make_rows_inconclusive_and_name_them():
     assert _row(t, 1, "locomotion").verdict == "reproduced"  # its cells are complete
     assert _row(t, 7).verdict == "inconclusive"  # findings not needing sac+os are computed
     per_task = findings.per_task_contrasts(res, design(), reps=REPS)
-    assert 1 not in set(per_task.finding) and 7 in set(per_task.finding)
+    f1_tasks = set(per_task.loc[per_task.finding == 1, "task"])
+    assert f1_tasks == set(design()["envs"]) - {"dmc:reacher-hard"}  # only the task lacking a seed
+    assert set(per_task.loc[per_task.finding == 7, "task"]) == set(design()["envs"])
+    # each task is bootstrapped on its own: a task's row does not move when another task lands
+    full = findings.per_task_contrasts(synthetic({"sac+os": 300}), design(), reps=REPS)
+    key = ["finding", "task", "estimate", "ci_low", "ci_high"]
+    both = per_task[key].merge(full[key], on=["finding", "task"], suffixes=("", "_full"))
+    assert len(both) == len(per_task)
+    for c in ("estimate", "ci_low", "ci_high"):
+        assert np.allclose(both[c], both[c + "_full"])
 
 
 def test_verdict_function():

@@ -246,6 +246,17 @@ def test_sign_map_plot_marks_unresolved_signs(tmp_path):
     assert texts["sign:t2:1. OS improves SAC"] == "+ 0.05\nn.s."
 
 
+def test_sign_map_plot_leaves_missing_pairs_blank(tmp_path):
+    df = pd.DataFrame(dict(task=["t1", "t1", "t2"], method=["a", "b", "a"], reference="SAC",
+                           delta=[0.3, -0.2, 0.1], sign=[1, -1, 1], evidence="CI excludes 0"))
+    fig = plots.sign_map_plot(df, tasks=["t1", "t2", "t3"])
+    _png(fig, tmp_path, "signs_missing")
+    texts = {t.get_gid(): t.get_text() for t in fig.axes[0].texts}
+    assert texts["sign:t1:b"] == "− 0.20"
+    assert texts["awaits:t2:b"] == "awaits" and texts["awaits:t3:a"] == "awaits"
+    assert np.isnan(np.ma.getdata(fig.axes[0].images[0].get_array())[2, 0])
+
+
 def test_add_reference_ranges(tmp_path):
     fig = plots.learning_curves(_curves(), reps=REPS)
     env = fig.axes[0].get_title()

@@ -130,7 +130,7 @@ FINDINGS = sorted(p.parent for p in RUNS.glob("*/findings.csv"))
 def test_committed_findings_are_those_of_the_committed_results(study):
     """A committed findings.csv is what ``report`` computes from the committed results.csv with the
     reps and seed its manifest records: a cell published without re-running the report fails here."""
-    from roser_lib.findings import compute_findings, study_design
+    from roser_lib.findings import compute_findings, per_task_contrasts, study_design
     info = json.loads((study / "findings_manifest.json").read_text())
     assert {"command", "git_commit", "versions", "hardware", "reps", "seed"} <= set(info)
     committed = pd.read_csv(study / "findings.csv")
@@ -141,3 +141,13 @@ def test_committed_findings_are_those_of_the_committed_results(study):
     for col in ("estimate", "ci_low", "ci_high", "final_estimate"):
         pd.testing.assert_series_equal(committed[col].astype(float), fresh[col].astype(float), check_names=False,
                                        rtol=1e-9, obj=stale)
+    fresh_tasks = per_task_contrasts(pd.read_csv(study / "results.csv"), design, info["reps"], info["seed"])
+    text = (study / "findings_per_task.csv").read_text()
+    committed_tasks = pd.read_csv(study / "findings_per_task.csv") if text.strip() else pd.DataFrame()
+    assert committed_tasks.shape == fresh_tasks.shape, stale.replace("findings.csv", "findings_per_task.csv")
+    if len(fresh_tasks):
+        pd.testing.assert_frame_equal(committed_tasks[["finding", "task", "evidence"]],
+                                      fresh_tasks[["finding", "task", "evidence"]], obj=stale)
+        for col in ("estimate", "ci_low", "ci_high"):
+            pd.testing.assert_series_equal(committed_tasks[col].astype(float), fresh_tasks[col].astype(float),
+                                           check_names=False, rtol=1e-9, obj=stale)

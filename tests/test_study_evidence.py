@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from roser_lib import findings
 from roser_lib import study_evidence as se
 from roser_lib import study_overview as so
 from test_findings import ENVS, PRESETS, SEEDS, synthetic
@@ -87,6 +88,13 @@ def test_partial_study_plots_only_finished_cells(tmp_path):
     assert [line.get_label() for line in reacher] == ["SAC+OS+R★ (95% bootstrap CI over 4 seeds)"]
     scores = f4.figures["scores"].axes[1]
     assert [c.get_gid() for c in scores.collections if c.get_gid()] == ["dots:reacher-hard:sac+os+rstar"]
+    # the sign map describes every task whose cells are in, the others stay blank
+    signs = so.sign_map(NAME, root, REPS)
+    texts = {t.get_gid(): t.get_text() for t in signs.figures["sign_map"].axes[0].texts}
+    f1_label = next(f.label for f in findings.FINDINGS if f.id == 1)
+    assert texts[f"sign:dmc:walker-walk:{f1_label}"].startswith("+")
+    assert texts[f"awaits:dmc:reacher-hard:{f1_label}"] == "awaits"
+    assert "a blank square awaits" in signs.text and signs.values["n_pairs"] < len(findings.FINDINGS) * len(ENVS)
     # finding 2 (locomotion) has all its cells: its verdict is computed on the partial study
     f2 = se.finding_evidence(2, NAME, root, reps=REPS)
     assert "awaits" not in f2.text and f2.values["verdict"] in ("inconclusive", "reproduced", "refuted")
