@@ -107,5 +107,6 @@ def sign_map_figure(per_task: pd.DataFrame, envs):
     """Per-task sign of each finding's contrast (rows of ``per_task_contrasts``, not empty)."""
     sm = per_task.assign(method=per_task["finding"].map({f.id: f.label for f in FINDINGS}),
                          delta=per_task["estimate"], reference="the claim's baseline")
-    return plots.sign_map_plot(sm, tasks=envs, label="contrast (score / 1000)",
+    return plots.sign_map_plot(sm, tasks=envs, methods=[f.label for f in FINDINGS],
+                               label="contrast (score / 1000)",
                                title="Per-task sign of each finding's contrast")

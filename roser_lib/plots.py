@@ -269,11 +269,12 @@ def delta_bars(df: pd.DataFrame, ylabel: str = "Δ IQM (normalised score)",
 
 
 def sign_map_plot(df: pd.DataFrame, tasks=None, title: str | None = None,
-                  label: str = "Δ normalised score vs reference"):
-    """Per-task sign map (``synergy.sign_map``): colour = delta, text = sign (+ / − / 0)."""
+                  label: str = "Δ normalised score vs reference", methods=None):
+    """Per-task sign map (``synergy.sign_map``): colour = delta, text = sign (+ / − / 0).
+    ``tasks`` / ``methods``: rows and columns to draw (default: those in ``df``)."""
     set_style()
     tasks = list(tasks) if tasks is not None else list(dict.fromkeys(df["task"]))
-    methods = list(dict.fromkeys(df["method"]))
+    methods = list(methods) if methods is not None else list(dict.fromkeys(df["method"]))
     # a (task, method) pair without a row (its cells not in yet) stays a blank square
     grid = df.pivot(index="task", columns="method", values="delta").reindex(index=tasks,
                                                                             columns=methods)

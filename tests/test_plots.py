@@ -249,11 +249,12 @@ def test_sign_map_plot_marks_unresolved_signs(tmp_path):
 def test_sign_map_plot_leaves_missing_pairs_blank(tmp_path):
     df = pd.DataFrame(dict(task=["t1", "t1", "t2"], method=["a", "b", "a"], reference="SAC",
                            delta=[0.3, -0.2, 0.1], sign=[1, -1, 1], evidence="CI excludes 0"))
-    fig = plots.sign_map_plot(df, tasks=["t1", "t2", "t3"])
+    fig = plots.sign_map_plot(df, tasks=["t1", "t2", "t3"], methods=["a", "b", "c"])
     _png(fig, tmp_path, "signs_missing")
     texts = {t.get_gid(): t.get_text() for t in fig.axes[0].texts}
     assert texts["sign:t1:b"] == "− 0.20"
     assert texts["awaits:t2:b"] == "awaits" and texts["awaits:t3:a"] == "awaits"
+    assert texts["awaits:t1:c"] == "awaits"  # a column with no row at all is still drawn
     assert np.isnan(np.ma.getdata(fig.axes[0].images[0].get_array())[2, 0])
 
 
