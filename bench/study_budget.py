@@ -63,12 +63,10 @@ def cell_cpu_time(study_dir: Path, exp_name: str, env: str) -> float | None:
     return process_total([json.loads(m.read_text()) for m in mans], "cpu_time_s") if mans else None
 
 
-def cell_split(study_dir: Path, exp_name: str, env: str, warmup: int) -> dict:
-    """A finished cell's CPU time split into evaluation and learning, from seed 0's log (in a
-    vectorised cell every seed logs the one process's ``cpu_seconds``) and its manifest."""
+def _process_split(seed_dir: Path, warmup: int) -> tuple[float, float, float]:
+    """One training process's (total CPU s, evaluation CPU s, learning CPU s per agent step), from
+    one of its seeds' log (every seed of a vectorised process logs that process's ``cpu_seconds``)."""
     import pandas as pd
-    from roser_lib.study import safe_name
-    seed_dir = sorted((study_dir / "cells" / safe_name(exp_name) / safe_name(env)).glob("seed*"))[0]
     log = pd.read_csv(seed_dir / "log.csv")
     total = json.loads((seed_dir / "manifest.json").read_text())["cpu_time_s"]
     cpu = log[log.metric == "cpu_seconds"].set_index("agent_step")["value"].sort_index()
@@ -82,9 +80,21 @@ def cell_split(study_dir: Path, exp_name: str, env: str, warmup: int) -> dict:
     learning = delta[[w for w, start in zip(ends, cpu.index[:-1]) if start >= warmup and w not in holding]]
     base = float(learning.median())
     eval_cpu = sum(float(delta[w]) - base for w in holding) + (total - float(cpu.iloc[-1]))
-    per_window = float(ends[1] - ends[0])
-    return {"eval_share": eval_cpu / total,
-            "learning_cpu_s_per_agent_step": float(learning.mean()) / per_window}
+    return total, eval_cpu, float(learning.mean()) / float(ends[1] - ends[0])
+
+
+def cell_split(study_dir: Path, exp_name: str, env: str, warmup: int) -> dict:
+    """A finished cell's CPU time split into evaluation and learning, summed over the processes
+    that trained it: one for a vectorised cell, one per seed group for a cell run as groups (a
+    group's rate covers its own seeds only, so the cell's learning rate is the groups' sum)."""
+    from roser_lib.study import safe_name
+    groups: dict = {}
+    for seed_dir in sorted((study_dir / "cells" / safe_name(exp_name) / safe_name(env)).glob("seed*")):
+        group = json.loads((seed_dir / "manifest.json").read_text()).get("vectorised_seeds")
+        groups.setdefault(tuple(group) if group else seed_dir.name, seed_dir)
+    parts = [_process_split(d, warmup) for d in groups.values()]
+    return {"eval_share": sum(p[1] for p in parts) / sum(p[0] for p in parts),
+            "learning_cpu_s_per_agent_step": sum(p[2] for p in parts)}
 
 
 def calibrate(r: dict, study, study_dir: Path) -> None:

@@ -12,10 +12,11 @@ from study_budget import cell_split  # noqa: E402
 WARMUP, LOG, EVAL, STEPS = 2000, 500, 5000, 20_000
 
 
-def write_cell(root: Path, eval_cost: float, after_log: bool = True) -> float:
-    """A vectorised cell whose log windows cost 0.1 s in warm-up and 1 s while learning, and each
+def write_cell(root: Path, eval_cost: float, after_log: bool = True, groups=((0, 1),)) -> float:
+    """A cell of seeds trained in ``groups`` (one process each; default: both seeds vectorised)
+    whose log windows cost 0.1 s in warm-up and 1 s while learning, and each
     evaluation ``eval_cost`` more, in the window after its step (``after_log``) or the one ending
-    at it; the final evaluation comes after the last log row. Returns the cell's total CPU time."""
+    at it; the final evaluation comes after the last log row. Returns one process's CPU time."""
     rows, cpu = [], 0.0
     evals = list(range(EVAL, STEPS + 1, EVAL))
     for step in range(LOG, STEPS + 1, LOG):
@@ -25,11 +26,13 @@ def write_cell(root: Path, eval_cost: float, after_log: bool = True) -> float:
         rows.append(dict(metric="cpu_seconds", agent_step=step, value=cpu))
     rows += [dict(metric="eval_return", agent_step=s, value=1.0) for s in evals]
     total = cpu + eval_cost  # the final evaluation
-    for seed in (0, 1):
-        d = root / "cells" / "sac" / "dmc_walker-walk" / f"seed{seed}"
-        d.mkdir(parents=True)
-        pd.DataFrame(rows).to_csv(d / "log.csv", index=False)
-        (d / "manifest.json").write_text(json.dumps({"cpu_time_s": total}))
+    for group in groups:
+        for seed in group:
+            d = root / "cells" / "sac" / "dmc_walker-walk" / f"seed{seed}"
+            d.mkdir(parents=True)
+            pd.DataFrame(rows).to_csv(d / "log.csv", index=False)
+            (d / "manifest.json").write_text(json.dumps({"cpu_time_s": total,
+                                                         "vectorised_seeds": list(group)}))
     return total
 
 
@@ -39,6 +42,15 @@ def test_evaluation_and_learning_are_told_apart(tmp_path, after_log):
     got = cell_split(tmp_path, "sac", "dmc:walker-walk", WARMUP)
     assert got["eval_share"] == pytest.approx(5.0 * len(range(EVAL, STEPS + 1, EVAL)) / total)
     assert got["learning_cpu_s_per_agent_step"] == pytest.approx(1.0 / LOG)
+
+
+def test_a_cell_run_as_seed_groups_sums_its_processes(tmp_path):
+    """Three processes (seeds 0-1 together, 2 alone, 3 alone), each logging its own CPU time: the
+    cell learns at the sum of their rates, and the evaluation share is the same in each."""
+    total = write_cell(tmp_path, eval_cost=5.0, groups=((0, 1), (2,), (3,)))
+    got = cell_split(tmp_path, "sac", "dmc:walker-walk", WARMUP)
+    assert got["learning_cpu_s_per_agent_step"] == pytest.approx(3 * 1.0 / LOG)
+    assert got["eval_share"] == pytest.approx(5.0 * len(range(EVAL, STEPS + 1, EVAL)) / total)
 
 
 def test_a_cell_without_evaluation_cost_has_no_eval_share(tmp_path):
