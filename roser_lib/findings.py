@@ -300,8 +300,9 @@ def per_task_contrasts(results: pd.DataFrame, design: dict, reps: int | None = N
 
 
 def per_task_of_runs(runs: pd.DataFrame, design: dict, reps: int | None = None,
-                     seed: int = 0) -> pd.DataFrame:
-    """:func:`per_task_contrasts` of a :func:`run_scores` table.
+                     seed: int = 0, which: tuple = FINDINGS, score: str = "max") -> pd.DataFrame:
+    """:func:`per_task_contrasts` of a :func:`run_scores` table (``which``: the contrasts, the
+    findings by default; ``score``: a key of :data:`SCORES`).
 
     Each task is bootstrapped on its own (its seeds only), so a task's row does not move when
     another task's cells land. These rows describe where an effect holds; a verdict is only ever
@@ -309,12 +310,12 @@ def per_task_of_runs(runs: pd.DataFrame, design: dict, reps: int | None = None,
     """
     reps = stats.default_reps(reps)
     rows = []
-    for f in FINDINGS:
+    for f in which:
         w = list(f.weights.values())
         for env in design["envs"]:
             if missing_cells(runs, f.weights, [env], design["seeds"]):
                 continue
-            arrays = score_arrays(runs, list(f.weights), [env], design["seeds"])
+            arrays = score_arrays(runs, list(f.weights), [env], design["seeds"], score)
             est, lo, hi = stats.bootstrap_statistic(
                 [arrays[p] for p in f.weights],
                 lambda *xs: sum(wi * x.mean(axis=0) for wi, x in zip(w, xs)), "runs", reps, seed)

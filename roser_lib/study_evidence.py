@@ -34,12 +34,14 @@ READING = {"reproduced": "agree with the paper's sign",
 
 @dataclass
 class Shown:
-    """Figures (closed, shown by :meth:`show`), a plain-words text and numbers for the prose."""
+    """Figures (closed, shown by :meth:`show`), a plain-words text, numbers for the prose and,
+    where the view has one, its table."""
 
     figures: dict
     text: str
     values: dict = field(default_factory=dict)
     awaiting: list = field(default_factory=list)
+    table: pd.DataFrame | None = None
 
     def show(self) -> None:
         from IPython.display import Markdown, display
@@ -279,13 +281,13 @@ def _verdict_words(row, f: findings.Finding) -> str:
     return text
 
 
-def _finished_only(df: pd.DataFrame, need: pd.DataFrame) -> pd.DataFrame:
+def finished_only(df: pd.DataFrame, need: pd.DataFrame) -> pd.DataFrame:
     """Rows of ``df`` (exp_name, env_name) whose cell is finished: no half-collected cell."""
     pairs = set(zip(need.loc[need["finished"], "preset"], need.loc[need["finished"], "env"]))
     return df[[k in pairs for k in zip(df["exp_name"], df["env_name"])]]
 
 
-def _scores_figure(data: StudyData, runs: pd.DataFrame, presets, envs, complete: bool,
+def scores_figure(data: StudyData, runs: pd.DataFrame, presets, envs, complete: bool,
                    f: findings.Finding):
     """Per task with finished cells: every seed's score and the IQM's 95% CI over seeds; and,
     once the finding is complete, the IQM over seeds x tasks of its primary scope."""
@@ -342,13 +344,13 @@ def finding_evidence(finding_id: int, name: str = "cpu-dmc", root=None, reps=Non
     figures = {}
     done_envs = list(dict.fromkeys(need.loc[need["finished"], "env"]))
     if done_envs:
-        ev = _finished_only(data.results[data.results["metric"] == findings.METRIC], need)
+        ev = finished_only(data.results[data.results["metric"] == findings.METRIC], need)
         ev = ev.assign(exp_name=ev["exp_name"].map(plots.display_name))
         figures["curves"] = plots.learning_curves(
             ev, metric=findings.METRIC, step="env_step", reps=data.reps, seed=data.seed,
             envs=done_envs, ylabel="evaluation return (mean over its episodes)")
         plt.close(figures["curves"])
-        figures["scores"] = _scores_figure(data, _finished_only(data.runs, need), presets,
+        figures["scores"] = scores_figure(data, finished_only(data.runs, need), presets,
                                            done_envs, complete, f)
     if not complete:
         figures["awaits"] = awaits_figure(need, f"Finding {f.id}: the cells it needs")

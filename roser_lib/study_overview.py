@@ -1,5 +1,6 @@
 """The study-wide views a chapter shows (chapters 5 and 6): performance profiles, the OS x R
-corners with the findings matrix, the per-task sign map and the agreement table.
+corners with the findings matrix, the per-task sign map and the agreement table; and
+:func:`pair_contrast`, a descriptive comparison of two variants outside the findings.
 
 Like :mod:`roser_lib.study_evidence` (which loads the study and gives each finding's evidence),
 every function works on an empty, a partial and a complete study: a view is drawn from the
@@ -15,9 +16,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from roser_lib import findings, findings_figures, plots
+from roser_lib import findings, findings_figures, plots, reference
 from roser_lib.study_evidence import (Shown, StudyData, awaiting_cells, awaits_figure, findings_table,
-                                      finding_tables, grid_status, load, status_sentence)
+                                      finding_tables, finished_only, grid_status, load, scores_figure,
+                                      status_sentence)
 
 
 def _complete_arrays(data: StudyData, g: pd.DataFrame) -> dict:
@@ -111,3 +113,68 @@ def agreement_table(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) 
     out["verdict"] = out["verdict"].where(out["our runs"] != "awaits cells", "awaits cells")
     return out[["finding", "claim", "scope", "estimate", "ci_low", "ci_high", "verdict", "paper",
                 "our runs"]].reset_index(drop=True)
+
+
+def pair_contrast(preset: str, base: str, name: str = "cpu-dmc", root=None, reps=None,
+                  seed: int = 0) -> Shown:
+    """``preset`` minus ``base`` task by task, on every task where both cells are finished: curves
+    with seed bands, every seed's score, and the difference of the means over seeds with its 95%
+    CI over seeds, on the best (``best*`` columns) and on the last evaluation (``final*``) of ``table``, one
+    row per task.
+
+    Why: the grid holds corners that no pre-registered finding contrasts (``sac+er`` against
+    ``sac``, say), and a chapter may describe them. A description gets no verdict: the verdict
+    rule was fixed for the seven findings only, before any run, and a contrast chosen after
+    seeing the cells could not be held to it.
+    """
+    data, g = load(name, root, reps, seed), grid_status(name, root)
+    for p in (preset, base):
+        if p not in data.design["presets"]:
+            raise ValueError(f"preset {p!r} is not in study {name!r}; valid: {data.design['presets']}")
+    need = g[g["preset"].isin([preset, base])]
+    done = [e for e in data.design["envs"] if need[need["env"] == e]["finished"].all()]
+    contrast = findings.Finding(0, f"{preset} vs {base}", {preset: 1, base: -1}, +1)
+    rows = {s: findings.per_task_of_runs(data.runs, data.design, data.reps, data.seed,
+                                         which=(contrast,), score=s) for s in findings.SCORES}
+    table = pd.DataFrame(columns=["task", "category", "best", "best_ci_low", "best_ci_high",
+                                  "final", "final_ci_low", "final_ci_high"])
+    if done:
+        best, last = (rows[s].set_index("task") for s in ("max", "final"))
+        table = pd.DataFrame(dict(
+            task=[reference.task_name(e) for e in done], category=best.loc[done, "category"].values,
+            best=best.loc[done, "estimate"].values, best_ci_low=best.loc[done, "ci_low"].values,
+            best_ci_high=best.loc[done, "ci_high"].values, final=last.loc[done, "estimate"].values,
+            final_ci_low=last.loc[done, "ci_low"].values, final_ci_high=last.loc[done, "ci_high"].values))
+    figs = {}
+    if done:
+        ev = finished_only(data.results[data.results["metric"] == findings.METRIC], need)
+        ev = ev.assign(exp_name=ev["exp_name"].map(plots.display_name))
+        figs["curves"] = plots.learning_curves(
+            ev, metric=findings.METRIC, step="env_step", reps=data.reps, seed=data.seed, envs=done,
+            ylabel="evaluation return (mean over its episodes)")
+        figs["scores"] = scores_figure(data, finished_only(data.runs, need), [preset, base], done,
+                                        False, contrast)
+    if len(done) < len(data.design["envs"]):
+        figs["awaits"] = awaits_figure(need, f"{plots.display_name(preset)} vs "
+                                             f"{plots.display_name(base)}: the cells it needs")
+    for fig in figs.values():
+        plt.close(fig)
+
+    def side(lo, hi):
+        return "above 0" if lo > 0 else "below 0" if hi < 0 else "includes 0"
+
+    parts = [f"{r.task}: {r.best:+.3f} [{r.best_ci_low:+.3f}, {r.best_ci_high:+.3f}] on the best "
+             f"evaluation (CI {side(r.best_ci_low, r.best_ci_high)}), {r.final:+.3f} "
+             f"[{r.final_ci_low:+.3f}, {r.final_ci_high:+.3f}] on the last "
+             f"(CI {side(r.final_ci_low, r.final_ci_high)})" for r in table.itertuples()]
+    text = (f"{plots.display_name(preset)} minus {plots.display_name(base)}, difference of the means "
+            f"over seeds of the score / 1000, 95% bootstrap CI over seeds ({data.reps} resamples), "
+            "task by task; a description, not a pre-registered finding, so no verdict. "
+            + ("; ".join(parts) + "." if parts else "No task has both cells yet.")
+            + (" " + _partial_text("The comparison", need) if len(done) < len(data.design["envs"])
+               else ""))
+    values = dict(n_tasks=len(done), n_best_below=int((table["best_ci_high"] < 0).sum()),
+                  n_best_above=int((table["best_ci_low"] > 0).sum()),
+                  n_final_below=int((table["final_ci_high"] < 0).sum()),
+                  n_final_above=int((table["final_ci_low"] > 0).sum()))
+    return Shown(figs, text, values, awaiting_cells(need), table)

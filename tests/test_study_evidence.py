@@ -153,3 +153,28 @@ def test_horizon_note_reads_both_lengths(tmp_path):
     assert note in se.status_note(NAME, root)
     v = se.horizon_values(NAME, root)
     assert v["ratio"] == h["env_steps"] / 100_000 and v["shared_tasks"] == 0
+
+
+def test_pair_contrast_describes_each_finished_task_without_a_verdict(tmp_path):
+    """sac+er 100 below sac and collapsing after mid-training (its peak is 75% of its level, 200,
+    and it ends 250 below its level): both scores' differences are right task by task; a task
+    with a missing seed is left out and named."""
+    res = synthetic({"sac+er": -100}, collapse=("sac+er",), noise=5.0)
+    res = res[~((res.exp_name == "sac+er") & (res.env_name == "dmc:reacher-hard") & (res.seed == 2))]
+    root = make_study(tmp_path, res)
+    shown = so.pair_contrast("sac+er", "sac", NAME, root, REPS)
+    assert list(shown.table["task"]) == ["walker-walk"]  # reacher-hard lacks a seed
+    row = shown.table.iloc[0]
+    assert row.best == pytest.approx((0.75 * 200 - 300) / 1000, abs=0.01) and row.best_ci_high < 0
+    assert row.final == pytest.approx((200 - 250 - 300) / 1000, abs=0.01) and row.final_ci_high < 0
+    assert shown.values == dict(n_tasks=1, n_best_below=1, n_best_above=0, n_final_below=1, n_final_above=0)
+    assert set(shown.figures) == {"curves", "scores", "awaits"}
+    assert panel_titles(shown.figures["scores"]) == ["walker-walk"]
+    assert "no verdict" in shown.text and "reproduced" not in shown.text
+    assert f"sac+er on reacher-hard ({len(SEEDS) - 1}/{len(SEEDS)} seeds)" in shown.text
+    assert f"walker-walk: {row.best:+.3f} [" in shown.text and "(CI below 0)" in shown.text
+    whole = so.pair_contrast("sac+er", "sac", NAME, make_study(tmp_path / "b", synthetic()), REPS)
+    assert "awaits" not in whole.figures and len(whole.table) == len(ENVS)
+    assert whole.values["n_best_below"] == whole.values["n_best_above"] == 0  # no effect: CIs cover 0
+    with pytest.raises(ValueError, match=r"preset 'sac\+x' is not in study 'synthetic'; valid: \['sac'"):
+        so.pair_contrast("sac+x", "sac", NAME, root, REPS)
