@@ -329,6 +329,20 @@ def scores_figure(data: StudyData, runs: pd.DataFrame, presets, envs, complete: 
     return fig
 
 
+def finished_figures(data: StudyData, need: pd.DataFrame, presets, envs, complete: bool,
+                     f: findings.Finding) -> dict:
+    """``curves`` (seed bands) and ``scores`` (:func:`scores_figure`) of the finished cells in
+    ``need`` on ``envs``, closed."""
+    ev = finished_only(data.results[data.results["metric"] == findings.METRIC], need)
+    ev = ev.assign(exp_name=ev["exp_name"].map(plots.display_name))
+    curves = plots.learning_curves(ev, metric=findings.METRIC, step="env_step", reps=data.reps,
+                                   seed=data.seed, envs=envs,
+                                   ylabel="evaluation return (mean over its episodes)")
+    plt.close(curves)
+    return dict(curves=curves, scores=scores_figure(data, finished_only(data.runs, need), presets,
+                                                    envs, complete, f))
+
+
 def finding_evidence(finding_id: int, name: str = "cpu-dmc", root=None, reps=None,
                      seed: int = 0) -> Shown:
     """One finding on the study: curves with seed bands and score intervals with per-seed dots on
@@ -344,14 +358,7 @@ def finding_evidence(finding_id: int, name: str = "cpu-dmc", root=None, reps=Non
     figures = {}
     done_envs = list(dict.fromkeys(need.loc[need["finished"], "env"]))
     if done_envs:
-        ev = finished_only(data.results[data.results["metric"] == findings.METRIC], need)
-        ev = ev.assign(exp_name=ev["exp_name"].map(plots.display_name))
-        figures["curves"] = plots.learning_curves(
-            ev, metric=findings.METRIC, step="env_step", reps=data.reps, seed=data.seed,
-            envs=done_envs, ylabel="evaluation return (mean over its episodes)")
-        plt.close(figures["curves"])
-        figures["scores"] = scores_figure(data, finished_only(data.runs, need), presets,
-                                           done_envs, complete, f)
+        figures.update(finished_figures(data, need, presets, done_envs, complete, f))
     if not complete:
         figures["awaits"] = awaits_figure(need, f"Finding {f.id}: the cells it needs")
     awaiting = awaiting_cells(need)

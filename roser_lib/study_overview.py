@@ -18,7 +18,7 @@ import pandas as pd
 
 from roser_lib import findings, findings_figures, plots, reference
 from roser_lib.study_evidence import (Shown, StudyData, awaiting_cells, awaits_figure, findings_table,
-                                      finding_tables, finished_only, grid_status, load, scores_figure,
+                                      finding_tables, finished_figures, grid_status, load,
                                       status_sentence)
 
 
@@ -147,13 +147,7 @@ def pair_contrast(preset: str, base: str, name: str = "cpu-dmc", root=None, reps
             final_ci_low=last.loc[done, "ci_low"].values, final_ci_high=last.loc[done, "ci_high"].values))
     figs = {}
     if done:
-        ev = finished_only(data.results[data.results["metric"] == findings.METRIC], need)
-        ev = ev.assign(exp_name=ev["exp_name"].map(plots.display_name))
-        figs["curves"] = plots.learning_curves(
-            ev, metric=findings.METRIC, step="env_step", reps=data.reps, seed=data.seed, envs=done,
-            ylabel="evaluation return (mean over its episodes)")
-        figs["scores"] = scores_figure(data, finished_only(data.runs, need), [preset, base], done,
-                                        False, contrast)
+        figs.update(finished_figures(data, need, [preset, base], done, False, contrast))
     if len(done) < len(data.design["envs"]):
         figs["awaits"] = awaits_figure(need, f"{plots.display_name(preset)} vs "
                                              f"{plots.display_name(base)}: the cells it needs")
