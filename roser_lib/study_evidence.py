@@ -281,6 +281,20 @@ def _verdict_words(row, f: findings.Finding) -> str:
     return text
 
 
+def _secondary_words(table: pd.DataFrame, f: findings.Finding) -> str:
+    """The finding's complete non-primary rows (rule 5: where an effect holds, never the finding's
+    verdict), in words; "" when none is complete."""
+    rows = table[(table["finding"] == f.id) & (table["scope"] != f.primary_scope)
+                 & np.isfinite(table["estimate"].astype(float))]
+    if rows.empty:
+        return ""
+    parts = [f"{r['scope']} tasks {r['estimate']:+.3f} [{r['ci_low']:+.3f}, {r['ci_high']:+.3f}], "
+             f"{r['verdict']}" for _, r in rows.iterrows()]
+    return (f"Secondary row{'s' if len(parts) > 1 else ''} of finding {f.id} with every cell in "
+            f"(where the effect holds; the finding's verdict is its {f.primary_scope}-tasks "
+            f"row's): " + "; ".join(parts) + ".")
+
+
 def finished_only(df: pd.DataFrame, need: pd.DataFrame) -> pd.DataFrame:
     """Rows of ``df`` (exp_name, env_name) whose cell is finished: no half-collected cell."""
     pairs = set(zip(need.loc[need["finished"], "preset"], need.loc[need["finished"], "env"]))
@@ -371,8 +385,9 @@ def finding_evidence(finding_id: int, name: str = "cpu-dmc", root=None, reps=Non
                 + "; ".join(awaiting) + ". Its verdict is withheld until they are in (the "
                 "pre-registered rule is stated for the full grid).")
         verdict = "awaiting cells"
-    text += " " + _paper_words(row)
-    values = dict(verdict=verdict, reading=READING.get(verdict, READING["inconclusive"]),
+    secondary = _secondary_words(table, f)
+    text += " " + _paper_words(row) + (" " + secondary if secondary else "")
+    values = dict(verdict=verdict, secondary=secondary, reading=READING.get(verdict, READING["inconclusive"]),
                   cells_in=int(need["finished"].sum()), cells_needed=len(need),
                   estimate=float(row["estimate"]), ci_low=float(row["ci_low"]),
                   ci_high=float(row["ci_high"]), paper=float(row["paper"]), claim=f.claim,

@@ -115,10 +115,35 @@ def agreement_table(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) 
                 "our runs"]].reset_index(drop=True)
 
 
+def difference_figure(table: pd.DataFrame, title: str):
+    """The contrast itself, task by task: the difference of the means over seeds and its 95% CI
+    on the best and on the last evaluation (rows of :func:`pair_contrast`'s table), beside 0."""
+    plots.set_style()
+    fig, ax = plt.subplots(figsize=(6.4, 0.6 * len(table) + 1.4))
+    y = np.arange(len(table))[::-1]
+    for dy, (col, label, marker) in zip((0.12, -0.12), (("best", "best evaluation", "o"),
+                                                        ("final", "last evaluation", "s"))):
+        lo, hi = table[f"{col}_ci_low"].to_numpy(float), table[f"{col}_ci_high"].to_numpy(float)
+        mid = table[col].to_numpy(float)
+        ax.errorbar(mid, y + dy, xerr=[mid - lo, hi - mid], fmt=marker, capsize=3, label=label,
+                    gid=f"diff:{col}")
+    ax.axvline(0, color="0.4", lw=1, ls="--")
+    ax.set_yticks(y, list(table["task"]))
+    ax.set_xlabel("difference of the means over seeds (score / 1000)")
+    ax.set_title(title, fontsize="small")
+    ax.legend(fontsize="small", loc="best")
+    fig.text(0.01, -0.02, "Markers: difference of the means over seeds; bars: its 95% bootstrap "
+             "CI over seeds.\nDashed line: no difference. A description, not a verdict.",
+             fontsize="small", color="0.3", va="top")
+    fig.tight_layout()
+    plt.close(fig)
+    return fig
+
+
 def pair_contrast(preset: str, base: str, name: str = "cpu-dmc", root=None, reps=None,
                   seed: int = 0) -> Shown:
     """``preset`` minus ``base`` task by task, on every task where both cells are finished: curves
-    with seed bands, every seed's score, and the difference of the means over seeds with its 95%
+    with seed bands, every seed's score, the difference panel (:func:`difference_figure`), and the difference of the means over seeds with its 95%
     CI over seeds, on the best (``best*`` columns) and on the last evaluation (``final*``) of ``table``, one
     row per task.
 
@@ -148,6 +173,8 @@ def pair_contrast(preset: str, base: str, name: str = "cpu-dmc", root=None, reps
     figs = {}
     if done:
         figs.update(finished_figures(data, need, [preset, base], done, False, contrast))
+        figs["difference"] = difference_figure(
+            table, f"{plots.display_name(preset)} minus {plots.display_name(base)}, task by task")
     if len(done) < len(data.design["envs"]):
         figs["awaits"] = awaits_figure(need, f"{plots.display_name(preset)} vs "
                                              f"{plots.display_name(base)}: the cells it needs")

@@ -44,6 +44,7 @@ def test_empty_study_awaits_every_cell(tmp_path):
     ev = se.finding_evidence(1, NAME, root, reps=REPS)
     assert list(ev.figures) == ["awaits"]
     assert "awaits 4 of its 4 cells" in ev.text and ev.values["verdict"] == "awaiting cells"
+    assert ev.values["secondary"] == "" and "Secondary" not in ev.text
     assert ev.values["reading"] == "cannot say yet (cells missing)"
     for p in ("sac", "sac+os"):
         assert f"{p} on walker-walk, reacher-hard (0/{len(SEEDS)} seeds)" in ev.text
@@ -78,10 +79,15 @@ def test_partial_study_plots_only_finished_cells(tmp_path):
     assert set(ev.figures) == {"curves", "scores", "awaits"}
     assert panel_titles(ev.figures["curves"]) == ["dmc:walker-walk"]
     assert panel_titles(ev.figures["scores"]) == ["walker-walk"]  # no all-tasks panel yet
-    assert "awaits 2 of its 4 cells" in ev.text and "reproduced" not in ev.text
+    primary_text = ev.text.split("Secondary")[0]
+    assert "awaits 2 of its 4 cells" in primary_text and "reproduced" not in primary_text
     assert f"sac on reacher-hard ({len(SEEDS) - 1}/{len(SEEDS)} seeds)" in ev.text
     assert f"sac+os on reacher-hard (0/{len(SEEDS)} seeds)" in ev.text and "walker-walk (" not in ev.text
     assert ev.values["cells_in"] == 2 and np.isnan(ev.values["estimate"])
+    # its locomotion row (walker-walk alone here) is complete: named as secondary, with its verdict
+    assert ev.values["secondary"].startswith("Secondary row of finding 1 with every cell in")
+    assert "locomotion tasks +0.2" in ev.values["secondary"] and "reproduced" in ev.values["secondary"]
+    assert ev.values["secondary"] in ev.text and "manipulation tasks" not in ev.text
     f4 = se.finding_evidence(4, NAME, root, reps=REPS)  # a half-collected cell is not plotted
     assert panel_titles(f4.figures["curves"]) == ["dmc:walker-walk", "dmc:reacher-hard"]
     reacher = [c for c in f4.figures["curves"].axes[1].get_lines()]
@@ -168,7 +174,10 @@ def test_pair_contrast_describes_each_finished_task_without_a_verdict(tmp_path):
     assert row.best == pytest.approx((0.75 * 200 - 300) / 1000, abs=0.01) and row.best_ci_high < 0
     assert row.final == pytest.approx((200 - 250 - 300) / 1000, abs=0.01) and row.final_ci_high < 0
     assert shown.values == dict(n_tasks=1, n_best_below=1, n_best_above=0, n_final_below=1, n_final_above=0)
-    assert set(shown.figures) == {"curves", "scores", "awaits"}
+    assert set(shown.figures) == {"curves", "scores", "difference", "awaits"}
+    diff = {c.lines[0].get_gid(): c.lines[0] for c in shown.figures["difference"].axes[0].containers}
+    assert diff["diff:best"].get_xdata()[0] == pytest.approx(row.best)
+    assert diff["diff:final"].get_xdata()[0] == pytest.approx(row.final)
     assert panel_titles(shown.figures["scores"]) == ["walker-walk"]
     assert "no verdict" in shown.text and "reproduced" not in shown.text
     assert f"sac+er on reacher-hard ({len(SEEDS) - 1}/{len(SEEDS)} seeds)" in shown.text
