@@ -295,6 +295,24 @@ def _secondary_words(table: pd.DataFrame, f: findings.Finding) -> str:
             f"row's): " + "; ".join(parts) + ".")
 
 
+def _task_table(per_task: pd.DataFrame, f: findings.Finding) -> pd.DataFrame:
+    """The finding's contrast on each task whose cells are in (``findings_per_task.csv``'s rows)."""
+    cols = ["task", "category", "estimate", "ci_low", "ci_high", "evidence"]
+    if per_task.empty:
+        return pd.DataFrame(columns=cols)
+    rows = per_task[per_task["finding"] == f.id]
+    return rows.assign(task=rows["task"].map(reference.task_name))[cols].reset_index(drop=True)
+
+
+def _task_words(tasks: pd.DataFrame) -> str:
+    if tasks.empty:
+        return ""
+    return (" Task by task, the same contrast on the means over seeds (95% CI over seeds; a "
+            "description, not a verdict): " + "; ".join(
+                f"{r.task} {r.estimate:+.3f} [{r.ci_low:+.3f}, {r.ci_high:+.3f}]"
+                for r in tasks.itertuples()) + ".")
+
+
 def finished_only(df: pd.DataFrame, need: pd.DataFrame) -> pd.DataFrame:
     """Rows of ``df`` (exp_name, env_name) whose cell is finished: no half-collected cell."""
     pairs = set(zip(need.loc[need["finished"], "preset"], need.loc[need["finished"], "env"]))
@@ -361,9 +379,10 @@ def finding_evidence(finding_id: int, name: str = "cpu-dmc", root=None, reps=Non
                      seed: int = 0) -> Shown:
     """One finding on the study: curves with seed bands and score intervals with per-seed dots on
     every task with finished cells, and the verdict sentence (or the cells it awaits) beside the
-    paper's number for the same contrast."""
+    paper's number for the same contrast; then its complete secondary rows and, as ``table``, the
+    contrast task by task on every task whose cells are in (a description, never a verdict)."""
     f, data = _finding(finding_id), load(name, root, reps, seed)
-    table, _ = finding_tables(data)
+    table, per_task = finding_tables(data)
     row = table[(table["finding"] == f.id) & (table["scope"] == f.primary_scope)].iloc[0]
     g = grid_status(name, root)
     scope = findings.scope_envs(data.design, f.primary_scope)
@@ -386,10 +405,11 @@ def finding_evidence(finding_id: int, name: str = "cpu-dmc", root=None, reps=Non
                 "pre-registered rule is stated for the full grid).")
         verdict = "awaiting cells"
     secondary = _secondary_words(table, f)
-    text += " " + _paper_words(row) + (" " + secondary if secondary else "")
+    tasks = _task_table(per_task, f)
+    text += " " + _paper_words(row) + (" " + secondary if secondary else "") + _task_words(tasks)
     values = dict(verdict=verdict, secondary=secondary, reading=READING.get(verdict, READING["inconclusive"]),
                   cells_in=int(need["finished"].sum()), cells_needed=len(need),
                   estimate=float(row["estimate"]), ci_low=float(row["ci_low"]),
                   ci_high=float(row["ci_high"]), paper=float(row["paper"]), claim=f.claim,
                   scope=f.primary_scope)
-    return Shown(figures, text, values, awaiting)
+    return Shown(figures, text, values, awaiting, tasks)

@@ -45,6 +45,7 @@ def test_empty_study_awaits_every_cell(tmp_path):
     assert list(ev.figures) == ["awaits"]
     assert "awaits 4 of its 4 cells" in ev.text and ev.values["verdict"] == "awaiting cells"
     assert ev.values["secondary"] == "" and "Secondary" not in ev.text
+    assert ev.table.empty and "Task by task" not in ev.text
     assert ev.values["reading"] == "cannot say yet (cells missing)"
     for p in ("sac", "sac+os"):
         assert f"{p} on walker-walk, reacher-hard (0/{len(SEEDS)} seeds)" in ev.text
@@ -88,6 +89,9 @@ def test_partial_study_plots_only_finished_cells(tmp_path):
     assert ev.values["secondary"].startswith("Secondary row of finding 1 with every cell in")
     assert "locomotion tasks +0.2" in ev.values["secondary"] and "reproduced" in ev.values["secondary"]
     assert ev.values["secondary"] in ev.text and "manipulation tasks" not in ev.text
+    # task by task: walker-walk only (reacher-hard's sac lacks a seed), described, not judged
+    assert list(ev.table["task"]) == ["walker-walk"] and ev.table["ci_low"].iloc[0] > 0
+    assert f"walker-walk {ev.table['estimate'].iloc[0]:+.3f} [" in ev.text.split("Task by task")[1]
     f4 = se.finding_evidence(4, NAME, root, reps=REPS)  # a half-collected cell is not plotted
     assert panel_titles(f4.figures["curves"]) == ["dmc:walker-walk", "dmc:reacher-hard"]
     reacher = [c for c in f4.figures["curves"].axes[1].get_lines()]
