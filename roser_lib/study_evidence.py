@@ -288,8 +288,10 @@ def _secondary_words(table: pd.DataFrame, f: findings.Finding) -> str:
                  & np.isfinite(table["estimate"].astype(float))]
     if rows.empty:
         return ""
-    parts = [f"{r['scope']} tasks {r['estimate']:+.3f} [{r['ci_low']:+.3f}, {r['ci_high']:+.3f}], "
-             f"{r['verdict']}" for _, r in rows.iterrows()]
+    parts = [f"{r['scope']} tasks {r['estimate']:+.3f} [{r['ci_low']:+.3f}, {r['ci_high']:+.3f}]"
+             + (f" against the paper's {float(r['paper']):+.3f}" if np.isfinite(float(r["paper"]))
+                else " (the paper gives no number for this scope)") + f", {r['verdict']}"
+             for _, r in rows.iterrows()]
     return (f"Secondary row{'s' if len(parts) > 1 else ''} of finding {f.id} with every cell in "
             f"(where the effect holds; the finding's verdict is its {f.primary_scope}-tasks "
             f"row's): " + "; ".join(parts) + ".")

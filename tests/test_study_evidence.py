@@ -88,6 +88,8 @@ def test_partial_study_plots_only_finished_cells(tmp_path):
     # its locomotion row (walker-walk alone here) is complete: named as secondary, with its verdict
     assert ev.values["secondary"].startswith("Secondary row of finding 1 with every cell in")
     assert "locomotion tasks +0.2" in ev.values["secondary"] and "reproduced" in ev.values["secondary"]
+    loco = se.finding_tables(se.load(NAME, root, REPS))[0].query("finding == 1 and scope == 'locomotion'")
+    assert f"against the paper's {float(loco['paper'].iloc[0]):+.3f}, reproduced" in ev.values["secondary"]
     assert ev.values["secondary"] in ev.text and "manipulation tasks" not in ev.text
     # task by task: walker-walk only (reacher-hard's sac lacks a seed), described, not judged
     assert list(ev.table["task"]) == ["walker-walk"] and ev.table["ci_low"].iloc[0] > 0
