@@ -281,6 +281,14 @@ def _verdict_words(row, f: findings.Finding) -> str:
     return text
 
 
+def _secondary_row_words(r) -> str:
+    paper = float(r["paper"])
+    beside = (f"against the paper's {paper:+.3f}" if np.isfinite(paper)
+              else "(the paper gives no number for this scope)")
+    return (f"{r['scope']} tasks {r['estimate']:+.3f} [{r['ci_low']:+.3f}, {r['ci_high']:+.3f}] "
+            f"{beside}, {r['verdict']}")
+
+
 def _secondary_words(table: pd.DataFrame, f: findings.Finding) -> str:
     """The finding's complete non-primary rows (rule 5: where an effect holds, never the finding's
     verdict), in words; "" when none is complete."""
@@ -288,10 +296,7 @@ def _secondary_words(table: pd.DataFrame, f: findings.Finding) -> str:
                  & np.isfinite(table["estimate"].astype(float))]
     if rows.empty:
         return ""
-    parts = [f"{r['scope']} tasks {r['estimate']:+.3f} [{r['ci_low']:+.3f}, {r['ci_high']:+.3f}]"
-             + (f" against the paper's {float(r['paper']):+.3f}" if np.isfinite(float(r["paper"]))
-                else " (the paper gives no number for this scope)") + f", {r['verdict']}"
-             for _, r in rows.iterrows()]
+    parts = [_secondary_row_words(r) for _, r in rows.iterrows()]
     return (f"Secondary row{'s' if len(parts) > 1 else ''} of finding {f.id} with every cell in "
             f"(where the effect holds; the finding's verdict is its {f.primary_scope}-tasks "
             f"row's): " + "; ".join(parts) + ".")
