@@ -244,6 +244,11 @@ def _finding(finding_id: int) -> findings.Finding:
     return by_id[finding_id]
 
 
+def _interval(low, high, fmt: str = "+.3f") -> str:
+    """A signed interval as the book prints it: ``[-0.056, +0.115]``."""
+    return f"[{low:{fmt}}, {high:{fmt}}]"
+
+
 def _paper_words(row) -> str:
     if np.isfinite(row["paper"]):
         rel = (f"; as a relative gain {row['paper_relative']:+.1%}"
@@ -264,20 +269,19 @@ def _verdict_words(row, f: findings.Finding) -> str:
                       f"(which expects {side} 0)",
            "inconclusive": "the interval includes 0: this study cannot tell the sign"}[v]
     text = (f"Finding {f.id} ({f.claim}), {row['scope']} tasks: {row['contrast']} = "
-            f"{row['estimate']:+.3f}, 95% CI [{row['ci_low']:+.3f}, {row['ci_high']:+.3f}] "
+            f"{row['estimate']:+.3f}, 95% CI {_interval(row['ci_low'], row['ci_high'])} "
             f"(IQM of the {SCORE_LABEL}, {int(row['n_runs'])} runs per variant, stratified "
             f"bootstrap over seeds within tasks, {int(row['reps'])} resamples): **{v}**, {why}.")
     if np.isfinite(row.get("relative", np.nan)):
-        text += (f" Relative gain {row['relative']:+.1%} [{row['relative_ci_low']:+.1%}, "
-                 f"{row['relative_ci_high']:+.1%}]")
+        text += (f" Relative gain {row['relative']:+.1%} "
+                 f"{_interval(row['relative_ci_low'], row['relative_ci_high'], '+.1%')}")
         if not pd.isna(row.get("paper_relative_in_ci")) and np.isfinite(row["paper_relative"]):
             inside = "inside" if bool(row["paper_relative_in_ci"]) else "outside"
             text += f"; the paper's {row['paper_relative']:+.1%} lies {inside} it"
         text += "."
     if np.isfinite(row.get("final_estimate", np.nan)):  # the README's sensitivity column
         text += (f" With the last evaluation instead of the best: {row['final_estimate']:+.3f} "
-                 f"[{row['final_ci_low']:+.3f}, {row['final_ci_high']:+.3f}], "
-                 f"{row['final_verdict']}.")
+                 f"{_interval(row['final_ci_low'], row['final_ci_high'])}, {row['final_verdict']}.")
     return text
 
 
@@ -285,7 +289,7 @@ def _secondary_row_words(r) -> str:
     paper = float(r["paper"])
     beside = (f"against the paper's {paper:+.3f}" if np.isfinite(paper)
               else "(the paper gives no number for this scope)")
-    return (f"{r['scope']} tasks {r['estimate']:+.3f} [{r['ci_low']:+.3f}, {r['ci_high']:+.3f}] "
+    return (f"{r['scope']} tasks {r['estimate']:+.3f} {_interval(r['ci_low'], r['ci_high'])} "
             f"{beside}, {r['verdict']}")
 
 
@@ -316,7 +320,7 @@ def _task_words(tasks: pd.DataFrame) -> str:
         return ""
     return (" Task by task, the same contrast on the means over seeds (95% CI over seeds; a "
             "description, not a verdict): " + "; ".join(
-                f"{r.task} {r.estimate:+.3f} [{r.ci_low:+.3f}, {r.ci_high:+.3f}]"
+                f"{r.task} {r.estimate:+.3f} {_interval(r.ci_low, r.ci_high)}"
                 for r in tasks.itertuples()) + ".")
 
 
