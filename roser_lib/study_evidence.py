@@ -315,6 +315,15 @@ def _task_table(per_task: pd.DataFrame, f: findings.Finding) -> pd.DataFrame:
     return rows.assign(task=rows["task"].map(reference.task_name))[cols].reset_index(drop=True)
 
 
+def task_split(tasks: pd.DataFrame) -> dict:
+    """Which tasks' 95% intervals lie above 0, below 0, or include it (``tasks_above``,
+    ``tasks_below``, ``tasks_unclear``: comma-joined names, "none" when empty) and ``n_tasks_in``."""
+    low, high = tasks["ci_low"].astype(float), tasks["ci_high"].astype(float)
+    masks = {"above": low > 0, "below": high < 0, "unclear": (low <= 0) & (high >= 0)}
+    return {f"tasks_{key}": ", ".join(tasks.loc[m, "task"]) or "none" for key, m in masks.items()
+            } | {"n_tasks_in": len(tasks)}
+
+
 def _task_words(tasks: pd.DataFrame) -> str:
     if tasks.empty:
         return ""
@@ -391,7 +400,8 @@ def finding_evidence(finding_id: int, name: str = "cpu-dmc", root=None, reps=Non
     """One finding on the study: curves with seed bands and score intervals with per-seed dots on
     every task with finished cells, and the verdict sentence (or the cells it awaits) beside the
     paper's number for the same contrast; then its complete secondary rows and, as ``table``, the
-    contrast task by task on every task whose cells are in (a description, never a verdict)."""
+    contrast task by task on every task whose cells are in (a description, never a verdict; its
+    sign task by task in ``values``, see :func:`task_split`)."""
     f, data = _finding(finding_id), load(name, root, reps, seed)
     table, per_task = finding_tables(data)
     row = table[(table["finding"] == f.id) & (table["scope"] == f.primary_scope)].iloc[0]
@@ -422,5 +432,5 @@ def finding_evidence(finding_id: int, name: str = "cpu-dmc", root=None, reps=Non
                   cells_in=int(need["finished"].sum()), cells_needed=len(need),
                   estimate=float(row["estimate"]), ci_low=float(row["ci_low"]),
                   ci_high=float(row["ci_high"]), paper=float(row["paper"]), claim=f.claim,
-                  scope=f.primary_scope)
+                  scope=f.primary_scope, **task_split(tasks))
     return Shown(figures, text, values, awaiting, tasks)

@@ -3,6 +3,7 @@ tmp_path, empty, partial and complete, with the known effects of tests/test_find
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from roser_lib import findings
@@ -94,6 +95,8 @@ def test_partial_study_plots_only_finished_cells(tmp_path):
     # task by task: walker-walk only (reacher-hard's sac lacks a seed), described, not judged
     assert list(ev.table["task"]) == ["walker-walk"] and ev.table["ci_low"].iloc[0] > 0
     assert f"walker-walk {ev.table['estimate'].iloc[0]:+.3f} [" in ev.text.split("Task by task")[1]
+    assert (ev.values["tasks_above"], ev.values["tasks_below"], ev.values["tasks_unclear"],
+            ev.values["n_tasks_in"]) == ("walker-walk", "none", "none", 1)
     f4 = se.finding_evidence(4, NAME, root, reps=REPS)  # a half-collected cell is not plotted
     assert panel_titles(f4.figures["curves"]) == ["dmc:walker-walk", "dmc:reacher-hard"]
     reacher = [c for c in f4.figures["curves"].axes[1].get_lines()]
@@ -193,3 +196,12 @@ def test_pair_contrast_describes_each_finished_task_without_a_verdict(tmp_path):
     assert whole.values["n_best_below"] == whole.values["n_best_above"] == 0  # no effect: CIs cover 0
     with pytest.raises(ValueError, match=r"preset 'sac\+x' is not in study 'synthetic'; valid: \['sac'"):
         so.pair_contrast("sac+x", "sac", NAME, root, REPS)
+
+
+def test_task_split_sorts_tasks_by_where_their_interval_lies():
+    tasks = pd.DataFrame(dict(task=["a", "b", "c", "d"], ci_low=[0.1, -0.3, -0.1, 0.0],
+                              ci_high=[0.4, -0.05, 0.2, 0.3]))
+    split = se.task_split(tasks)
+    assert split == dict(tasks_above="a", tasks_below="b", tasks_unclear="c, d", n_tasks_in=4)
+    assert se.task_split(tasks.iloc[:0]) == dict(tasks_above="none", tasks_below="none",
+                                                  tasks_unclear="none", n_tasks_in=0)
