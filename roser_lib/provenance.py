@@ -96,13 +96,31 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+def cpu_model() -> str:
+    """The CPU's model name (Linux ``/proc/cpuinfo``), else ``platform.processor()``, else ``unknown``."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip() or "unknown"
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
 def hardware() -> dict[str, Any]:
+    """Where a result was computed. ``cpu_model`` and ``torch_cpu_capability`` (the vector
+    instruction set torch's CPU kernels dispatch to, e.g. ``AVX2``, ``AVX512``) are recorded because
+    a seeded run is deterministic on one machine kind but not across them: kernels for different
+    instruction sets round differently, and training amplifies the difference, so the same seed
+    learns a different trajectory on another CPU."""
     info: dict[str, Any] = {"platform": platform.platform(), "machine": platform.machine(),
-                            "cpu_count": os.cpu_count(), "processor": platform.processor() or "unknown"}
+                            "cpu_count": os.cpu_count(), "processor": platform.processor() or "unknown",
+                            "cpu_model": cpu_model()}
     try:
         import torch
 
         info["torch_threads"] = torch.get_num_threads()
+        info["torch_cpu_capability"] = torch.backends.cpu.get_cpu_capability()
         info["cuda"] = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
     except ImportError:  # provenance must work without torch (e.g. for data/paper files)
         pass

@@ -198,3 +198,21 @@ def test_results_name_the_commit_of_the_imported_code_not_of_head_at_write_time(
     assert loaded == provenance.LOADED_COMMIT and loaded  # taken once, when roser_lib was imported
     monkeypatch.setattr(provenance, "git_commit", lambda: "f" * 40 + "-dirty")  # HEAD moved meanwhile
     assert provenance.manifest(command="x")["git_commit"] == loaded
+
+
+def test_hardware_names_the_cpu_and_the_instruction_set_torchs_kernels_use(tmp_path, monkeypatch):
+    """Float rounding differs between CPU kernels (AVX2, AVX512), so the same seed trains a different
+    trajectory on another machine kind; a manifest must say which kind computed it."""
+    import torch
+
+    hw = provenance.manifest(command="x")["hardware"]
+    assert hw["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert isinstance(hw["cpu_model"], str) and hw["cpu_model"]
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("processor\t: 0\nvendor_id\t: GenuineIntel\nmodel name\t: Intel(R) Xeon(R) Gold 6338\n")
+    real_path = provenance.Path
+    monkeypatch.setattr(provenance, "Path", lambda p: cpuinfo if p == "/proc/cpuinfo" else real_path(p))
+    assert provenance.cpu_model() == "Intel(R) Xeon(R) Gold 6338"
+    monkeypatch.setattr(provenance, "Path", lambda p: tmp_path / "absent")  # not Linux: no /proc/cpuinfo
+    monkeypatch.setattr(provenance.platform, "processor", lambda: "")
+    assert provenance.cpu_model() == "unknown"
