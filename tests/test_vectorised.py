@@ -27,6 +27,10 @@ TIMING = {"steps_per_second", "cpu_seconds"}
 # reading another's batch, a shared optimiser state) moves every element by many steps and the
 # losses at order 1, far above these bounds.
 RTOL, ATOL, PARAM_ATOL = 1e-3, 1e-6, 5e-5
+# Priorities drawn from, member against its single agent, relative to the largest (worst seen in
+# lockstep: 3.2e-5 on ddpg+roser, on an AVX512 CPU where ddpg+naive-stack's seed 1 drew one item of
+# 16 differently at update 21 after matching to 1e-6 relative).
+PRIO_RTOL = 1e-3
 RUN_RTOL, RUN_PARAM_ATOL = 1e-3, 5e-5
 
 
@@ -63,14 +67,37 @@ def _member_params(agent: Agent, k: int) -> dict[str, torch.Tensor]:
 
 
 def _spy_sample(buf, seen: list):
+    """Record every prioritised or uniform draw: the indices, and the priorities and generator
+    states it was drawn from."""
     sample = buf.sample
 
     def spy(*a, **kw):
+        state = (buf._priority[:, : len(buf)].clone(), [g.get_state() for g in buf.generators])
         batch = sample(*a, **kw)
-        seen.append(batch.idx.clone())
+        seen.append((batch.idx.clone(), *state))
         return batch
 
     buf.sample = spy
+
+
+def _rounding_flip(draw_multi, draw_single, k: int) -> bool:
+    """Whether member ``k`` of a K-seed draw and the single-seed draw differ only by a rounding flip.
+
+    Prioritised sampling inverts a CDF of the priorities, and priorities (ReLo's most of all: a
+    difference of two near-equal losses) carry the rounding of the batched kernels, so a uniform
+    draw that lands within rounding of a CDF boundary picks the neighbouring item; from there the
+    two agents train on different batches and part ways for good. That is parity, not a bug, when
+    the draw came from the same generator state and the same priorities up to rounding, and few
+    items differ. A member reading another member's data or priorities fails all three.
+    """
+    (idx_m, prio_m, gens_m), (idx_s, prio_s, gens_s) = draw_multi, draw_single
+    if torch.equal(idx_m[k], idx_s[0]):
+        return False
+    assert torch.equal(gens_m[k], gens_s[0]), "draws from different generator states"
+    scale = prio_s[0].abs().max()
+    assert float((prio_m[k] - prio_s[0]).abs().max()) <= PRIO_RTOL * float(scale), "priorities differ beyond rounding"
+    assert int((idx_m[k] != idx_s[0]).sum()) <= max(2, idx_s.shape[-1] // 8), "too many items differ for a rounding flip"
+    return True
 
 
 @pytest.mark.parametrize("name", list(PRESETS))
@@ -91,21 +118,30 @@ def test_k_seed_agent_equals_k_single_seed_agents(name):
     _spy_sample(buf_multi, idx_multi)
     for buf, seen in zip(bufs, idx_single):
         _spy_sample(buf, seen)
-    total = 40
+    total, lockstep = 40, set(range(len(SEEDS)))  # members still drawing the batches their single agent draws
     for t in range(total):
         if multi.uses_rep and t % 20 == 0:
             m_enc = multi.encoder_burst(buf_multi, 2)
             for k, (single, buf) in enumerate(zip(singles, bufs)):
                 s_enc = single.encoder_burst(buf, 2)
-                torch.testing.assert_close(m_enc["encoder_loss"][k:k + 1], s_enc["encoder_loss"], rtol=RTOL, atol=ATOL)
+                if k in lockstep:
+                    torch.testing.assert_close(m_enc["encoder_loss"][k:k + 1], s_enc["encoder_loss"], rtol=RTOL, atol=ATOL)
+        first_multi = len(idx_multi)
         m = multi.update(buf_multi, t, total)
         for k, (single, buf) in enumerate(zip(singles, bufs)):
+            first_single = len(idx_single[k])
             s = single.update(buf, t, total)
-            for key in ("critic_loss", "actor_loss", "q_mean"):
-                torch.testing.assert_close(m[key][k:k + 1], s[key], rtol=RTOL, atol=ATOL, msg=lambda m: f"{key} at update {t}: {m}")
+            draws = zip(idx_multi[first_multi:], idx_single[k][first_single:])
+            if k in lockstep and any(_rounding_flip(dm, ds, k) for dm, ds in draws):
+                lockstep.discard(k)  # from here on its batches differ: nothing left to compare
+            if k in lockstep:
+                for key in ("critic_loss", "actor_loss", "q_mean"):
+                    torch.testing.assert_close(m[key][k:k + 1], s[key], rtol=RTOL, atol=ATOL, msg=lambda m: f"{key} at update {t}: {m}")
     for k in range(len(SEEDS)):
         if idx_multi:  # LaBER gathers instead of sampling
-            assert torch.equal(idx_multi[0][k], idx_single[k][0][0]), "first batch indices differ"
+            assert torch.equal(idx_multi[0][0][k], idx_single[k][0][0][0]), "first batch indices differ"
+        if k not in lockstep:
+            continue
         ref = _member_params(singles[k], 0)
         for key, v in _member_params(multi, k).items():
             torch.testing.assert_close(v, ref[key], rtol=RTOL, atol=PARAM_ATOL, msg=lambda m: f"{key}: {m}")
