@@ -6,8 +6,9 @@ K environments that step together). Seed ``s`` writes ``out_dir/seed{s}/`` exact
 writes its folder (``config.json`` with ``run.seed = s``, ``log.csv`` with its own seed column,
 ``manifest.json``), so the sweep, the reports and the chapters cannot tell the difference.
 ``seeds=None`` is one run of ``cfg.run.seed`` written to ``out_dir`` itself, through the same code
-with K = 1. A K-seed run equals K single runs of the same seeds (on CPU, to float rounding:
-``tests/test_vectorised.py``). Each seed's state and folder files are ``roser_lib.run_seeds``, the
+with K = 1. A K-seed run equals K single runs of the same seeds (on CPU, update by update to float
+rounding, which a long run amplifies, and a prioritised draw at a CDF boundary can turn into a
+different batch: ``tests/test_vectorised.py``). Each seed's state and folder files are ``roser_lib.run_seeds``, the
 evaluation ``roser_lib.evaluation``; this module is the loop, its checkpoints and reading runs back.
 
 Numbered details (the book's implementation-details boxes cite these):
