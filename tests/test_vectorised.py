@@ -67,14 +67,14 @@ def _member_params(agent: Agent, k: int) -> dict[str, torch.Tensor]:
 
 
 def _spy_sample(buf, seen: list):
-    """Record every prioritised or uniform draw: the indices, and the priorities and generator
-    states it was drawn from."""
+    """Record every draw: its indices and probabilities, and the priorities and generator states it
+    was drawn from."""
     sample = buf.sample
 
     def spy(*a, **kw):
         state = (buf._priority[:, : len(buf)].clone(), [g.get_state() for g in buf.generators])
         batch = sample(*a, **kw)
-        seen.append((batch.idx.clone(), *state))
+        seen.append((batch.idx.clone(), batch.prob, *state))
         return batch
 
     buf.sample = spy
@@ -87,12 +87,13 @@ def _rounding_flip(draw_multi, draw_single, k: int) -> bool:
     difference of two near-equal losses) carry the rounding of the batched kernels, so a uniform
     draw that lands within rounding of a CDF boundary picks the neighbouring item; from there the
     two agents train on different batches and part ways for good. That is parity, not a bug, when
-    the draw came from the same generator state and the same priorities up to rounding, and few
-    items differ. A member reading another member's data or priorities fails all three.
+    the draw was prioritised and came from the same generator state and the same priorities up to
+    rounding, and few items differ. A member reading another member's data or priorities fails these.
     """
-    (idx_m, prio_m, gens_m), (idx_s, prio_s, gens_s) = draw_multi, draw_single
+    (idx_m, _, prio_m, gens_m), (idx_s, prob_s, prio_s, gens_s) = draw_multi, draw_single
     if torch.equal(idx_m[k], idx_s[0]):
         return False
+    assert prob_s is not None and bool((prob_s[0] != prob_s[0, 0]).any()), "a uniform draw differs"
     assert torch.equal(gens_m[k], gens_s[0]), "draws from different generator states"
     scale = prio_s[0].abs().max()
     assert float((prio_m[k] - prio_s[0]).abs().max()) <= PRIO_RTOL * float(scale), "priorities differ beyond rounding"
