@@ -96,10 +96,10 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def cpu_model() -> str:
+def cpu_model(cpuinfo: str | Path = "/proc/cpuinfo") -> str:
     """The CPU's model name (Linux ``/proc/cpuinfo``), else ``platform.processor()``, else ``unknown``."""
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
+        for line in Path(cpuinfo).read_text().splitlines():
             if line.lower().startswith("model name"):
                 return line.split(":", 1)[1].strip() or "unknown"
     except OSError:

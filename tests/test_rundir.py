@@ -210,9 +210,6 @@ def test_hardware_names_the_cpu_and_the_instruction_set_torchs_kernels_use(tmp_p
     assert isinstance(hw["cpu_model"], str) and hw["cpu_model"]
     cpuinfo = tmp_path / "cpuinfo"
     cpuinfo.write_text("processor\t: 0\nvendor_id\t: GenuineIntel\nmodel name\t: Intel(R) Xeon(R) Gold 6338\n")
-    real_path = provenance.Path
-    monkeypatch.setattr(provenance, "Path", lambda p: cpuinfo if p == "/proc/cpuinfo" else real_path(p))
-    assert provenance.cpu_model() == "Intel(R) Xeon(R) Gold 6338"
-    monkeypatch.setattr(provenance, "Path", lambda p: tmp_path / "absent")  # not Linux: no /proc/cpuinfo
+    assert provenance.cpu_model(cpuinfo) == "Intel(R) Xeon(R) Gold 6338"
     monkeypatch.setattr(provenance.platform, "processor", lambda: "")
-    assert provenance.cpu_model() == "unknown"
+    assert provenance.cpu_model(tmp_path / "absent") == "unknown"  # not Linux: no /proc/cpuinfo

@@ -115,9 +115,9 @@ def test_k_seed_agent_equals_k_single_seed_agents(name):
     for k, single in enumerate(singles):
         np.testing.assert_allclose(first[k], single.act(obs[k]), rtol=0, atol=1e-6)
     buf_multi, bufs = _filled(multi), [_filled(s) for s in singles]
-    idx_multi, idx_single = [], [[] for _ in SEEDS]
-    _spy_sample(buf_multi, idx_multi)
-    for buf, seen in zip(bufs, idx_single):
+    draws_multi, draws_single = [], [[] for _ in SEEDS]
+    _spy_sample(buf_multi, draws_multi)
+    for buf, seen in zip(bufs, draws_single):
         _spy_sample(buf, seen)
     total, lockstep = 40, set(range(len(SEEDS)))  # members still drawing the batches their single agent draws
     for t in range(total):
@@ -127,20 +127,20 @@ def test_k_seed_agent_equals_k_single_seed_agents(name):
                 s_enc = single.encoder_burst(buf, 2)
                 if k in lockstep:
                     torch.testing.assert_close(m_enc["encoder_loss"][k:k + 1], s_enc["encoder_loss"], rtol=RTOL, atol=ATOL)
-        first_multi = len(idx_multi)
+        first_multi = len(draws_multi)
         m = multi.update(buf_multi, t, total)
         for k, (single, buf) in enumerate(zip(singles, bufs)):
-            first_single = len(idx_single[k])
+            first_single = len(draws_single[k])
             s = single.update(buf, t, total)
-            draws = zip(idx_multi[first_multi:], idx_single[k][first_single:])
-            if k in lockstep and any(_rounding_flip(dm, ds, k) for dm, ds in draws):
+            new = zip(draws_multi[first_multi:], draws_single[k][first_single:])
+            if k in lockstep and any(_rounding_flip(dm, ds, k) for dm, ds in new):
                 lockstep.discard(k)  # from here on its batches differ: nothing left to compare
             if k in lockstep:
                 for key in ("critic_loss", "actor_loss", "q_mean"):
                     torch.testing.assert_close(m[key][k:k + 1], s[key], rtol=RTOL, atol=ATOL, msg=lambda m: f"{key} at update {t}: {m}")
     for k in range(len(SEEDS)):
-        if idx_multi:  # LaBER gathers instead of sampling
-            assert torch.equal(idx_multi[0][0][k], idx_single[k][0][0][0]), "first batch indices differ"
+        if draws_multi:  # LaBER gathers instead of sampling
+            assert torch.equal(draws_multi[0][0][k], draws_single[k][0][0][0]), "first batch indices differ"
         if k not in lockstep:
             continue
         ref = _member_params(singles[k], 0)
