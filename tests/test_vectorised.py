@@ -84,8 +84,8 @@ def _rounding_flip(draw_multi, draw_single, k: int) -> bool:
     """Whether member ``k`` of a K-seed draw and the single-seed draw differ only by a rounding flip.
 
     Prioritised sampling inverts a CDF of the priorities, and priorities (ReLo's most of all: a
-    difference of two near-equal losses) carry the rounding of the batched kernels, so a uniform
-    draw that lands within rounding of a CDF boundary picks the neighbouring item; from there the
+    difference of two near-equal losses) carry the rounding of the batched kernels, so a random
+    number that lands within rounding of a CDF boundary picks the neighbouring item; from there the
     two agents train on different batches and part ways for good. That is parity, not a bug, when
     the draw was prioritised and came from the same generator state and the same priorities up to
     rounding, and few items differ. A member reading another member's data or priorities fails these.
@@ -93,7 +93,7 @@ def _rounding_flip(draw_multi, draw_single, k: int) -> bool:
     (idx_m, _, prio_m, gens_m), (idx_s, prob_s, prio_s, gens_s) = draw_multi, draw_single
     if torch.equal(idx_m[k], idx_s[0]):
         return False
-    assert prob_s is not None and bool((prob_s[0] != prob_s[0, 0]).any()), "a uniform draw differs"
+    assert prob_s is not None and bool((prob_s[0] != prob_s[0, 0]).any()), "a draw with equal probabilities (uniform sampling) differs"
     assert torch.equal(gens_m[k], gens_s[0]), "draws from different generator states"
     scale = prio_s[0].abs().max()
     assert float((prio_m[k] - prio_s[0]).abs().max()) <= PRIO_RTOL * float(scale), "priorities differ beyond rounding"
