@@ -18,8 +18,10 @@ compute-bound, so the credit is small; ``bench/seeds.py`` measures it at demo wi
 recorded ``cpu_time_s`` (its seeds' manifests) by its estimate, so the table can say how far the
 short measurement is from a whole cell; ``--calibrate-only`` does that for the rows already in
 the JSON, measuring nothing (so a loaded machine does not replace an idle-machine measurement).
-With ``--calibrate`` the report also plans "the cheapest route to verdicts"; ``--staged
-studies/staged`` credits the seeds finished there (``scripts/publish_cells.py --stage``).
+With ``--calibrate`` the report also plans "the cheapest route to verdicts", pricing each
+variant's missing cells at what its finished seeds really cost (:func:`route_prices`); ``--staged
+studies/staged`` credits the seeds finished there (``scripts/publish_cells.py --stage``) and counts
+their cost in that price.
 
     MUJOCO_GL=disable TQDM_DISABLE=1 .venv/bin/python bench/study_budget.py studies/cpu-dmc.toml
     ... --presets sac roser --steps 300      # a part; the JSON keeps the other rows
@@ -118,12 +120,48 @@ def staged_seeds(study, staged_root: Path | None) -> set:
     return {(c.preset, c.env, s) for c in study.cells() for s in finished_seeds(c, staged)}
 
 
+def route_prices(estimate: dict, study, study_dir: Path, staged_root: Path | None = None) -> dict:
+    """What the route charges for one whole cell of each preset: ``{preset: (CPU-hours, basis)}``.
+
+    A preset with finished seeds (its complete cells in ``study_dir``, its seeds kept in the stage)
+    is charged what those seeds really cost on this machine: their processes' recorded CPU time
+    (:func:`roser_lib.study.process_total`, so a vectorised group counts once) over the number of
+    seeds, times the study's seeds. That figure includes evaluation, warm-up and whatever shared
+    the cores, which the short measurement leaves out, and it does not inherit a short measurement's
+    error (``sac+os+r``'s one-seed estimate came out well above its first finished cell). A preset
+    with no finished seed is charged the table's ``estimate`` (``cell_cpu_hours``), said so in
+    ``basis``; one never measured costs infinity."""
+    from roser_lib.study import cell_finished, finished_seeds, process_total
+    staged = Path(staged_root) / study.name if staged_root is not None else None
+    seen: dict = {}  # preset -> {"cpu_s", "seeds", "cells" (complete), "staged" (seeds)}
+    for cell in study.cells():
+        if cell_finished(cell, study_dir):
+            seeds, where, counts = cell.seeds, study_dir, {"cells": 1}
+        elif staged is not None and staged.is_dir() and finished_seeds(cell, staged):
+            seeds = finished_seeds(cell, staged)
+            where, counts = staged, {"staged": len(seeds)}
+        else:
+            continue
+        mans = [json.loads((cell.seed_dir(where, s) / "manifest.json").read_text()) for s in seeds]
+        tally = seen.setdefault(cell.preset, dict(cpu_s=0.0, seeds=0, cells=0, staged=0))
+        tally["cpu_s"] += process_total(mans, "cpu_time_s")
+        tally["seeds"] += len(seeds)
+        for k, v in counts.items():
+            tally[k] += v
+    prices = {p: (h, "estimate (no finished seed)") for p, h in estimate.items()}
+    for p, t in seen.items():
+        parts = ([f"{t['cells']} finished cell" + "s" * (t["cells"] != 1)] if t["cells"] else []) + \
+                ([f"{t['staged']} staged seed" + "s" * (t["staged"] != 1)] if t["staged"] else [])
+        prices[p] = (t["cpu_s"] / 3600 / t["seeds"] * len(study.seeds), "measured: " + " + ".join(parts))
+    return prices
+
+
 def verdict_plan(per_cell: dict, study, study_dir: Path, staged_root: Path | None = None) -> list[dict]:
     """The order in which the findings' primary verdicts become computable at least cost: greedily,
     the finding whose still-missing cells (every task of its primary scope, all seeds) cost the
-    fewest estimated CPU-hours next, counting a cell two findings share once. ``per_cell``: the
-    estimate of one cell per preset (the table's ``cell_cpu_hours``, an idle-machine figure; a preset
-    never measured costs infinity, so its findings come last). A cell with seeds finished in the
+    fewest CPU-hours next, counting a cell two findings share once. ``per_cell``: the price of one
+    cell per preset (:func:`route_prices`; a preset never measured costs infinity, so its findings
+    come last). A cell with seeds finished in the
     stage (``staged_root``) costs only its missing seeds' share (seeds vectorise with little
     credit at this width)."""
     import pandas as pd
@@ -243,15 +281,22 @@ def main() -> None:
           + (f"; not measured: {', '.join(missing)}" if missing else "")
           + f". Budget: {args.budget_cpu_hours:g} CPU-hours.\n")
     if args.calibrate:
-        plan = verdict_plan(per_cell, study, args.calibrate, args.staged)
-        result["verdict_plan"] = plan
+        prices = route_prices(per_cell, study, args.calibrate, args.staged)
+        plan = verdict_plan({p: h for p, (h, _) in prices.items()}, study, args.calibrate, args.staged)
+        price_rows = [{"preset": n, "cell_cpu_hours": prices[n][0], "basis": prices[n][1]}
+                      for n in listed if n in prices]
+        result.update(route_prices=price_rows, verdict_plan=plan)
         write_json(json_path, result)
         md += ("\n## The cheapest route to verdicts\n\nFrom the finished cells in "
                f"`{args.calibrate}`: each finding's primary verdict, in the order that makes it computable at "
-               "the least estimated cost (the table's idle-machine `cell_cpu_hours`; a cell two findings share "
-               "is counted once"
-               + (f"; a cell with seeds finished in `{args.staged}` costs only its missing seeds' share"
-                  if args.staged else "") + ").\n\n" + md_table(plan, list(plan[0])) + "\n")
+               "the least cost, a cell two findings share counted once"
+               + (f", a cell with seeds finished in `{args.staged}` costing only its missing seeds' share"
+                  if args.staged else "")
+               + ". A whole cell is priced at what the preset's finished seeds really cost here (their recorded "
+               "CPU time per seed, times the study's seeds: evaluation and shared cores included) where it has "
+               "any, else at the table's idle-machine estimate:\n\n"
+               + md_table(price_rows, ["preset", "cell_cpu_hours", "basis"]) + "\n\n"
+               + md_table(plan, list(plan[0])) + "\n")
     atomic_write_text(json_path.with_suffix(".md"), md)
     print(table)
     print(f"grid estimate {grid:.1f} CPU-hours; wrote {json_path} and {json_path.with_suffix('.md')}")

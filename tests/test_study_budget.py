@@ -72,19 +72,48 @@ def test_the_verdict_plan_counts_a_shared_cell_once(tmp_path):
     assert sorted(r["finding"] for r in plan) == list(range(1, 8))
 
 
+def finish_seeds(study, study_dir: Path, preset: str, env: str, seeds, cpu_s: float = 0.0, group=None) -> None:
+    """Seeds of one cell written as finished runs under ``study_dir`` (a study folder or a stage's
+    ``<root>/<study>``), each recording ``cpu_s`` CPU seconds, trained alone or as ``group``."""
+    (cell,) = [c for c in study.cells() if (c.preset, c.env) == (preset, env)]
+    for seed, cfg in zip(cell.seeds, cell.configs):
+        if seed not in seeds:
+            continue
+        d = cell.seed_dir(study_dir, seed)
+        d.mkdir(parents=True)
+        total = cfg.run.total_agent_steps
+        pd.DataFrame([dict(exp_name=preset, env_name=env, seed=seed, metric="eval_return",
+                           env_step=2 * total, agent_step=total, value=1.0)]).to_csv(d / "log.csv", index=False)
+        (d / "manifest.json").write_text(json.dumps({"config_hash": cfg.hash(), "agent_steps": total,
+                                                     "cpu_time_s": cpu_s, "vectorised_seeds": group or [seed]}))
+
+
+def test_the_route_prices_a_variant_at_what_its_finished_seeds_cost(tmp_path):
+    """A complete cell trained as one 5-seed process (its time recorded by every seed, counted
+    once) and two staged seeds trained alone give the per-seed mean; a variant with no finished
+    seed keeps the estimate, and says so."""
+    from study_budget import route_prices
+    from roser_lib.provenance import REPO_ROOT
+    from roser_lib.study import load_study
+    study = load_study(REPO_ROOT / "studies" / "cpu-dmc.toml")
+    seeds = list(study.seeds)
+    finish_seeds(study, tmp_path / "study", "sac+os+r", "dmc:walker-walk", seeds, cpu_s=5 * 3600.0, group=seeds)
+    finish_seeds(study, tmp_path / "staged" / study.name, "sac+os+r", "dmc:cheetah-run", seeds[:2], cpu_s=3 * 3600.0)
+    estimate = {p: 20.0 for p in study.presets}
+    prices = route_prices(estimate, study, tmp_path / "study", tmp_path / "staged")
+    per_seed = (5 + 2 * 3) / (len(seeds) + 2)  # CPU-hours: one 5-seed process, two single seeds
+    assert prices["sac+os+r"] == (pytest.approx(per_seed * len(seeds)), "measured: 1 finished cell + 2 staged seeds")
+    assert prices["roser"] == (20.0, "estimate (no finished seed)")
+    unstaged = route_prices(estimate, study, tmp_path / "study")  # the stage not named: the cell alone
+    assert unstaged["sac+os+r"] == (pytest.approx(5.0), "measured: 1 finished cell")
+
+
 def test_the_verdict_plan_credits_seeds_kept_in_the_stage(tmp_path):
     from study_budget import verdict_plan
     from roser_lib.provenance import REPO_ROOT
     from roser_lib.study import load_study
     study = load_study(REPO_ROOT / "studies" / "cpu-dmc.toml")
-    (cell,) = [c for c in study.cells() if (c.preset, c.env) == ("sac+r", "dmc:cheetah-run")]
-    for seed, cfg in list(zip(cell.seeds, cell.configs))[:2]:  # seeds 0 and 1 finished, as the stage keeps them
-        d = cell.seed_dir(tmp_path / "staged" / study.name, seed)
-        d.mkdir(parents=True)
-        total = cfg.run.total_agent_steps
-        pd.DataFrame([dict(exp_name="sac+r", env_name=cell.env, seed=seed, metric="eval_return",
-                           env_step=2 * total, agent_step=total, value=1.0)]).to_csv(d / "log.csv", index=False)
-        (d / "manifest.json").write_text(json.dumps({"config_hash": cfg.hash(), "agent_steps": total}))
+    finish_seeds(study, tmp_path / "staged" / study.name, "sac+r", "dmc:cheetah-run", study.seeds[:2])
     per_cell = {p: 1.0 for p in study.presets}
     plain = verdict_plan(per_cell, study, tmp_path / "none")
     staged = verdict_plan(per_cell, study, tmp_path / "none", tmp_path / "staged")
