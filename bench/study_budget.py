@@ -125,29 +125,26 @@ def route_prices(estimate: dict, study, study_dir: Path, staged_root: Path | Non
 
     A preset with finished seeds (its complete cells in ``study_dir``, its seeds kept in the stage)
     is charged what those seeds really cost on this machine: their processes' recorded CPU time
-    (:func:`roser_lib.study.process_total`, so a vectorised group counts once) over the number of
+    (:func:`cell_cpu_time`, so a vectorised group counts once) over the number of
     seeds, times the study's seeds. That figure includes evaluation, warm-up and whatever shared
     the cores, which the short measurement leaves out, and it does not inherit a short measurement's
     error (``sac+os+r``'s one-seed estimate came out well above its first finished cell). A preset
     with no finished seed is charged the table's ``estimate`` (``cell_cpu_hours``), said so in
     ``basis``; one never measured costs infinity."""
-    from roser_lib.study import cell_finished, finished_seeds, process_total
-    staged = Path(staged_root) / study.name if staged_root is not None else None
+    from roser_lib.study import cell_finished
+    staged = staged_seeds(study, staged_root)
     seen: dict = {}  # preset -> {"cpu_s", "seeds", "cells" (complete), "staged" (seeds)}
     for cell in study.cells():
-        if cell_finished(cell, study_dir):
-            seeds, where, counts = cell.seeds, study_dir, {"cells": 1}
-        elif staged is not None and staged.is_dir() and finished_seeds(cell, staged):
-            seeds = finished_seeds(cell, staged)
-            where, counts = staged, {"staged": len(seeds)}
-        else:
+        complete = cell_finished(cell, study_dir)
+        kept = 0 if complete else sum((cell.preset, cell.env, s) in staged for s in cell.seeds)
+        if not (complete or kept):
             continue
-        mans = [json.loads((cell.seed_dir(where, s) / "manifest.json").read_text()) for s in seeds]
+        where = study_dir if complete else Path(staged_root) / study.name  # a stage keeps finished seeds only
         tally = seen.setdefault(cell.preset, dict(cpu_s=0.0, seeds=0, cells=0, staged=0))
-        tally["cpu_s"] += process_total(mans, "cpu_time_s")
-        tally["seeds"] += len(seeds)
-        for k, v in counts.items():
-            tally[k] += v
+        tally["cpu_s"] += cell_cpu_time(where, cell.exp_name, cell.env)
+        tally["seeds"] += len(cell.seeds) if complete else kept
+        tally["cells"] += complete
+        tally["staged"] += kept
     prices = {p: (h, "estimate (no finished seed)") for p, h in estimate.items()}
     for p, t in seen.items():
         parts = ([f"{t['cells']} finished cell" + "s" * (t["cells"] != 1)] if t["cells"] else []) + \
