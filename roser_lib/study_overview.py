@@ -1,6 +1,7 @@
-"""The study-wide views a chapter shows (chapters 5 and 6): performance profiles, the OS x R
-corners with the findings matrix, the per-task sign map and the agreement table; and
-:func:`pair_contrast`, a descriptive comparison of two variants outside the findings.
+"""The study-wide views a chapter shows (chapters 3, 5 and 6): performance profiles, the OS x R
+corners with the findings matrix and the ceiling on their interaction, the per-task sign map and
+the agreement table; and :func:`pair_contrast`, a descriptive comparison of two variants outside
+the findings.
 
 Like :mod:`roser_lib.study_evidence` (which loads the study and gives each finding's evidence),
 every function works on an empty, a partial and a complete study: a view is drawn from the
@@ -74,6 +75,36 @@ def interaction_matrix(name: str = "cpu-dmc", root=None, reps=None, seed: int = 
         plt.close(fig)
     return Shown(figs, " ".join(parts), dict(rows_estimated=n, rows_total=len(table)),
                  awaiting_cells(face))
+
+
+OS_R_FACE = ("sac+os+r", "sac+os", "sac+r", "sac")
+
+
+def interaction_ceiling(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> pd.DataFrame:
+    """I(OS, R) task by task beside the most the ceiling allows it, on every task whose four
+    corners are in (means over seeds of the best score; a description, never a verdict).
+
+    A score is at most 1, so S(OS+R) <= 1 and I(OS, R) <= ``bound`` = 1 - S(OS) - S(R) + S(SAC):
+    ``forced`` where the bound is below 0 (the pair has no room to add, whatever OS and R do to
+    each other); ``below`` where the interaction's 95% interval over seeds lies below 0."""
+    data, g = load(name, root, reps, seed), grid_status(name, root)
+    finished = g.set_index(["preset", "env"])["finished"]
+    mean = data.runs.groupby(["env_name", "exp_name"])["max"].mean()
+    _, per_task = finding_tables(data)
+    ci_high = (per_task[per_task["finding"] == 3].set_index("task")["ci_high"].astype(float)
+               if len(per_task) else pd.Series(dtype=float))
+    rows = []
+    for env in data.design["envs"]:
+        if not all(finished[(p, env)] for p in OS_R_FACE):
+            continue
+        S = mean[env]
+        rows.append(dict(task=reference.task_name(env),
+                         interaction=S["sac+os+r"] - S["sac+os"] - S["sac+r"] + S["sac"],
+                         bound=1 - S["sac+os"] - S["sac+r"] + S["sac"],
+                         below=bool(ci_high.get(env, np.nan) < 0)))
+    table = pd.DataFrame(rows, columns=["task", "interaction", "bound", "below"])
+    table["forced"] = table["bound"] < 0
+    return table
 
 
 def sign_map(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> Shown:

@@ -205,3 +205,22 @@ def test_task_split_sorts_tasks_by_where_their_interval_lies():
     assert split == dict(tasks_above="a", tasks_below="b", tasks_unclear="c, d", n_tasks_in=4)
     assert se.task_split(tasks.iloc[:0]) == dict(tasks_above="none", tasks_below="none",
                                                   tasks_unclear="none", n_tasks_in=0)
+
+
+def test_interaction_ceiling_bounds_i_os_r_by_the_corners_and_says_where_it_forces_the_sign(tmp_path):
+    # walker-walk: OS alone 0.9, R alone 0.8, so the pair can add at most 1 - 0.9 - 0.8 + 0.3 =
+    # -0.4; reacher-hard: 0.6 and 0.6 leave room up to +0.1, yet the pair reaches only 0.65
+    effects = {"sac+os": {"locomotion": 600, "manipulation": 300},
+               "sac+r": {"locomotion": 500, "manipulation": 300},
+               "sac+os+r": {"locomotion": 650, "manipulation": 350}}
+    root = make_study(tmp_path, synthetic(effects, noise=1.0))
+    table = so.interaction_ceiling(NAME, root, REPS).set_index("task")
+    assert list(table.index) == ["walker-walk", "reacher-hard"]
+    assert table["bound"].to_dict() == pytest.approx({"walker-walk": -0.4, "reacher-hard": 0.1}, abs=0.005)
+    assert table["interaction"].to_dict() == pytest.approx(
+        {"walker-walk": -0.45, "reacher-hard": -0.25}, abs=0.005)
+    assert table["forced"].to_dict() == {"walker-walk": True, "reacher-hard": False}
+    assert table["below"].all()
+    partial = synthetic(effects, noise=1.0, drop=[("sac+os+r", "dmc:reacher-hard", 0)])
+    root = make_study(tmp_path / "partial", partial)
+    assert list(so.interaction_ceiling(NAME, root, REPS)["task"]) == ["walker-walk"]
