@@ -95,7 +95,7 @@ def interaction_ceiling(name: str = "cpu-dmc", root=None, reps=None, seed: int =
                if len(per_task) else pd.Series(dtype=float))
     rows = []
     for env in data.design["envs"]:
-        if not all(finished[(p, env)] for p in OS_R_FACE):
+        if not all(finished.get((p, env), False) for p in OS_R_FACE):   # a study may lack a corner
             continue
         S = mean[env]
         rows.append(dict(task=reference.task_name(env),
