@@ -77,34 +77,27 @@ def interaction_matrix(name: str = "cpu-dmc", root=None, reps=None, seed: int = 
                  awaiting_cells(face))
 
 
-OS_R_FACE = ("sac+os+r", "sac+os", "sac+r", "sac")
-
-
 def interaction_ceiling(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> pd.DataFrame:
     """I(OS, R) task by task beside the most the ceiling allows it, on every task whose four
-    corners are in (means over seeds of the best score; a description, never a verdict).
+    corners are in (finding 3's rows of ``findings_per_task.csv``: means over seeds of the best
+    score, 95% intervals over seeds; a description, never a verdict).
 
-    A score is at most 1, so S(OS+R) <= 1 and I(OS, R) <= ``bound`` = 1 - S(OS) - S(R) + S(SAC):
-    ``forced`` where the bound is below 0 (the pair has no room to add, whatever OS and R do to
-    each other); ``below`` where the interaction's 95% interval over seeds lies below 0."""
-    data, g = load(name, root, reps, seed), grid_status(name, root)
-    finished = g.set_index(["preset", "env"])["finished"]
-    mean = data.runs.groupby(["env_name", "exp_name"])["max"].mean()
+    A score is at most 1, so S(OS+R) <= 1 and I(OS, R) <= ``bound`` = 1 - S(OS) - S(R) + S(SAC)
+    = 1 + I - S(OS+R): ``forced`` where the bound is below 0 (the pair has no room to add, whatever
+    OS and R do to each other); ``below`` where the interaction's interval lies below 0."""
+    data = load(name, root, reps, seed)
     _, per_task = finding_tables(data)
-    ci_high = (per_task[per_task["finding"] == 3].set_index("task")["ci_high"].astype(float)
-               if len(per_task) else pd.Series(dtype=float))
-    rows = []
-    for env in data.design["envs"]:
-        if not all(finished.get((p, env), False) for p in OS_R_FACE):   # a study may lack a corner
-            continue
-        S = mean[env]
-        rows.append(dict(task=reference.task_name(env),
-                         interaction=S["sac+os+r"] - S["sac+os"] - S["sac+r"] + S["sac"],
-                         bound=1 - S["sac+os"] - S["sac+r"] + S["sac"],
-                         below=bool(ci_high.get(env, np.nan) < 0)))
-    table = pd.DataFrame(rows, columns=["task", "interaction", "bound", "below"])
-    table["forced"] = table["bound"] < 0
-    return table
+    cols = ["task", "interaction", "bound", "below", "forced"]
+    if per_task.empty:
+        return pd.DataFrame(columns=cols)
+    rows = per_task[per_task["finding"] == 3]
+    pair = data.runs[data.runs["exp_name"] == "sac+os+r"].groupby("env_name")["max"].mean()
+    interaction = rows["estimate"].astype(float).to_numpy()
+    bound = 1 + interaction - pair.reindex(rows["task"]).to_numpy()
+    return pd.DataFrame(dict(task=rows["task"].map(reference.task_name).to_numpy(),
+                             interaction=interaction, bound=bound,
+                             below=rows["ci_high"].astype(float).to_numpy() < 0,
+                             forced=bound < 0), columns=cols)
 
 
 def sign_map(name: str = "cpu-dmc", root=None, reps=None, seed: int = 0) -> Shown:

@@ -224,3 +224,4 @@ def test_interaction_ceiling_bounds_i_os_r_by_the_corners_and_says_where_it_forc
     partial = synthetic(effects, noise=1.0, drop=[("sac+os+r", "dmc:reacher-hard", 0)])
     root = make_study(tmp_path / "partial", partial)
     assert list(so.interaction_ceiling(NAME, root, REPS)["task"]) == ["walker-walk"]
+    assert so.interaction_ceiling(NAME, make_study(tmp_path / "empty"), REPS).empty
